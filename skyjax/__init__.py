@@ -1,0 +1,63 @@
+"""skyjax: physically based clear skies in JAX, differentiable end to end.
+
+Rayleigh and aerosol (Mie) scattering in a spherical exponential atmosphere, computed with
+sampling shells and tabulated maps (Sato-style shell accumulation) as jit-compiled pure
+functions.
+
+Conventions: lengths in metres, coefficients in 1/m, wavelengths in nm, angles in radians
+(degrees only in helpers named ``*_deg`` and at the command line). Frame at the viewer: ENU
+(x east, y north, z up); azimuth clockwise from north. Radiance is diffuse (the direct solar beam
+is kept apart) and, by default, relative: 1/sr per unit extraterrestrial solar irradiance.
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from ._atmosphere import Atmosphere as Atmosphere
+from ._colour import (
+    linear_srgb_from_spectrum as linear_srgb_from_spectrum,
+    linear_srgb_from_xyz as linear_srgb_from_xyz,
+    luminance as luminance,
+    solar_irradiance as solar_irradiance,
+    spectrum_to_xyz_matrix as spectrum_to_xyz_matrix,
+    xyz_from_spectrum as xyz_from_spectrum,
+)
+from ._config import SkyConfig as SkyConfig
+from ._geometry import (
+    azimuth_elevation as azimuth_elevation,
+    direction as direction,
+    sun_direction as sun_direction,
+)
+from ._phase import (
+    cornette_shanks_phase as cornette_shanks_phase,
+    henyey_greenstein_phase as henyey_greenstein_phase,
+    rayleigh_phase as rayleigh_phase,
+)
+from ._single import ScatteringMaps as ScatteringMaps
+from ._sky import (
+    SkyMap as SkyMap,
+    radiance as radiance,
+    sample_sky_map as sample_sky_map,
+    scattering_maps as scattering_maps,
+    sky_map as sky_map,
+    sun_transmittance as sun_transmittance,
+)
+from ._image import (
+    SkyImage as SkyImage,
+    equirectangular_directions as equirectangular_directions,
+    fisheye_directions as fisheye_directions,
+    render_image as render_image,
+    sun_disk_radiance as sun_disk_radiance,
+)
+from ._io import (
+    preview_from_spectrum as preview_from_spectrum,
+    read_exr as read_exr,
+    tonemap as tonemap,
+    write_exr as write_exr,
+    write_png as write_png,
+)
+from ._transmittance import TransmittanceTable as TransmittanceTable, transmittance_table as transmittance_table
+
+try:
+    __version__ = version("skyjax")
+except PackageNotFoundError:  # running from a source tree
+    __version__ = "0.0.0"

@@ -1,0 +1,89 @@
+"""Static configuration: everything that sets array shapes or the program's structure.
+
+A :class:`SkyConfig` is frozen and hashable; it is a static argument of every jitted function,
+so changing it recompiles (by design) while changing an :class:`~skyjax.Atmosphere` does not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+SHELL_PLACEMENTS = ("quadratic", "uniform", "exponential")
+ELEVATION_SPACINGS = ("horizon", "uniform")
+
+
+@dataclasses.dataclass(frozen=True)
+class SkyConfig:
+    """Resolution and method choices of a sky computation.
+
+    Attributes:
+        map_shape: (elevations, azimuths) of the sky map; the paper's is 32 x 60.
+        elevation_range_deg: lowest and highest view elevation of the map [deg]; (0, 90) is the
+            sky dome, (-90, 90) the whole sphere (views below the horizon end at the ground).
+        elevation_spacing: ``"horizon"`` (elevation proportional to the square of the row
+            coordinate on each side of the horizon, so rows crowd where the sky changes fastest)
+            or ``"uniform"``.
+        shell_count: number of sampling shells between the ground and the top (the paper: 40).
+        shell_placement: ``"quadratic"`` (altitude proportional to the square of the shell index:
+            dense low down, where the density and its curvature are), ``"uniform"`` or
+            ``"exponential"`` (equal steps of Rayleigh density).
+        transmittance_shape: (altitudes, zenith cosines) of the transmittance table.
+        transmittance_steps: quadrature segments per ray when building the transmittance table.
+        orders: scattering orders (only 1, single scattering, is implemented).
+        ray_batch_size: rays per chunk in :func:`skyjax.radiance`; bounds memory for large
+            images (``None``: all rays at once).
+    """
+
+    map_shape: tuple[int, int] = (32, 60)
+    elevation_range_deg: tuple[float, float] = (0.0, 90.0)
+    elevation_spacing: str = "horizon"
+    shell_count: int = 40
+    shell_placement: str = "quadratic"
+    transmittance_shape: tuple[int, int] = (64, 256)
+    transmittance_steps: int = 128
+    orders: int = 1
+    ray_batch_size: int | None = 65536
+
+    def __post_init__(self):
+        def positive_int(name, value, minimum=1):
+            if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+                raise ValueError(f"SkyConfig.{name} must be an integer >= {minimum}, got {value!r}")
+
+        object.__setattr__(self, "map_shape", tuple(self.map_shape))
+        object.__setattr__(self, "transmittance_shape", tuple(self.transmittance_shape))
+        object.__setattr__(self, "elevation_range_deg", tuple(float(v) for v in self.elevation_range_deg))
+        if len(self.map_shape) != 2:
+            raise ValueError(f"SkyConfig.map_shape must be (elevations, azimuths), got {self.map_shape!r}")
+        positive_int("map_shape[0] (elevations)", self.map_shape[0], 2)
+        positive_int("map_shape[1] (azimuths)", self.map_shape[1], 1)
+        low, high = self.elevation_range_deg
+        if not (-90.0 <= low < high <= 90.0):
+            raise ValueError(
+                f"SkyConfig.elevation_range_deg must satisfy -90 <= low < high <= 90 [deg], got {self.elevation_range_deg}"
+            )
+        if self.elevation_spacing not in ELEVATION_SPACINGS:
+            raise ValueError(f"SkyConfig.elevation_spacing must be one of {ELEVATION_SPACINGS}, got {self.elevation_spacing!r}")
+        positive_int("shell_count", self.shell_count, 2)
+        if self.shell_placement not in SHELL_PLACEMENTS:
+            raise ValueError(f"SkyConfig.shell_placement must be one of {SHELL_PLACEMENTS}, got {self.shell_placement!r}")
+        if len(self.transmittance_shape) != 2:
+            raise ValueError(f"SkyConfig.transmittance_shape must be (altitudes, cosines), got {self.transmittance_shape!r}")
+        positive_int("transmittance_shape[0]", self.transmittance_shape[0], 2)
+        positive_int("transmittance_shape[1]", self.transmittance_shape[1], 2)
+        positive_int("transmittance_steps", self.transmittance_steps, 1)
+        positive_int("orders", self.orders, 1)
+        if self.orders != 1:
+            raise NotImplementedError(f"SkyConfig.orders = {self.orders}: only single scattering (orders=1) is implemented")
+        if self.ray_batch_size is not None:
+            positive_int("ray_batch_size", self.ray_batch_size, 1)
+
+    @property
+    def samples_per_ray(self) -> int:
+        """Sample points per view ray: each shell on the way down and on the way up, plus ends."""
+        return 2 * self.shell_count + 4
+
+    def replace(self, **changes) -> "SkyConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)

@@ -1,0 +1,123 @@
+"""Cameras (projections) and sky images.
+
+- Equirectangular panorama ``[height, width]``: column ``j`` at azimuth ``360 (j + 0.5) / width``
+  degrees (0 = north, clockwise), row ``i`` at elevation ``90 - 180 (i + 0.5) / height`` degrees.
+- Fisheye, equidistant all-sky ``[size, size]``: the zenith at the centre, the radius proportional
+  to the zenith angle, the horizon on the inscribed circle; north up and east to the left (the sky
+  seen from below). Pixels outside the circle are masked.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._atmosphere import Atmosphere
+from ._config import SkyConfig
+from ._geometry import direction
+from ._sky import radiance, sample_sky_map, sky_map, sun_transmittance
+
+PROJECTIONS = ("equirectangular", "fisheye")
+
+
+class SkyImage(eqx.Module):
+    """A rendered sky image.
+
+    Fields:
+        radiance: spectral radiance ``[rows, cols, L]`` (0 where ``mask`` is False).
+        directions: ENU view direction of each pixel ``[rows, cols, 3]``.
+        mask: pixels that see the sky ``[rows, cols]``.
+        wavelengths_nm: ``[L]``.
+        units: ``"relative"`` or ``"absolute"`` (static).
+    """
+
+    radiance: jax.Array
+    directions: jax.Array
+    mask: jax.Array
+    wavelengths_nm: jax.Array
+    units: str = eqx.field(static=True, default="relative")
+
+
+def equirectangular_directions(width: int, height: int):
+    """View directions ``[height, width, 3]`` and mask (all True) of an equirectangular panorama."""
+    azimuth = 2.0 * np.pi * (np.arange(width) + 0.5) / width
+    elevation = np.pi / 2 - np.pi * (np.arange(height) + 0.5) / height
+    dirs = direction(jnp.asarray(azimuth)[None, :], jnp.asarray(elevation)[:, None])
+    return dirs.astype(jnp.result_type(float)), jnp.ones((height, width), dtype=bool)
+
+
+def fisheye_directions(size: int):
+    """View directions ``[size, size, 3]`` and mask of an equidistant all-sky fisheye image."""
+    coord = (np.arange(size) + 0.5) / size * 2.0 - 1.0  # -1 .. 1 across the image
+    x = coord[None, :]  # right
+    y = -coord[:, None]  # up
+    radius = np.hypot(x, y)
+    zenith = radius * (np.pi / 2)
+    # North up, east to the left: azimuth measured clockwise from north as seen from below.
+    azimuth = np.mod(np.arctan2(-x, y), 2.0 * np.pi)
+    dirs = direction(jnp.asarray(azimuth), jnp.asarray(np.pi / 2 - np.minimum(zenith, np.pi / 2)))
+    return dirs.astype(jnp.result_type(float)), jnp.asarray(radius <= 1.0)
+
+
+def projection_directions(projection: str, width: int, height: int):
+    """Directions and mask for ``projection`` (fisheye images are ``height x height``)."""
+    if projection == "equirectangular":
+        return equirectangular_directions(width, height)
+    if projection == "fisheye":
+        return fisheye_directions(height)
+    raise ValueError(f"projection must be one of {PROJECTIONS}, got {projection!r}")
+
+
+def sun_disk_radiance(atmosphere: Atmosphere, sun_direction, directions, config: SkyConfig, *, altitude_m=10.0,
+                      min_angular_radius_rad=0.0):
+    """Radiance of the sun's disk ``[..., L]`` (relative units: 1/sr per unit irradiance).
+
+    A uniform disk of angular radius ``a`` carrying the transmitted beam, ``T / (pi a^2)``, on the
+    directions within ``a`` of the sun; 0 elsewhere. ``min_angular_radius_rad`` widens a disk that
+    is smaller than an image's pixels to that radius, keeping its irradiance (the radiance falls
+    as ``(a / a_min)^2``), so the sun never falls between pixel centres.
+    """
+    a = jnp.maximum(atmosphere.sun_angular_radius_rad, min_angular_radius_rad)
+    transmitted = sun_transmittance(atmosphere, sun_direction, config, altitude_m=altitude_m)
+    cos_angle = jnp.asarray(directions) @ jnp.asarray(sun_direction, dtype=transmitted.dtype)
+    inside = cos_angle >= jnp.cos(a)
+    return jnp.where(inside[..., None], transmitted / (jnp.pi * a * a), 0.0)
+
+
+def render_image(
+    atmosphere: Atmosphere,
+    sun_direction,
+    config: SkyConfig = SkyConfig(),
+    *,
+    projection: str = "equirectangular",
+    width: int = 512,
+    height: int = 256,
+    altitude_m=10.0,
+    method: str = "pixel",
+    sun_disk: bool = False,
+    units: str = "relative",
+) -> SkyImage:
+    """Render a sky image.
+
+    ``method="pixel"`` computes every pixel's ray (exact); ``"map"`` interpolates the sky map of
+    ``config`` (fast; its elevation range should cover the image's). ``sun_disk`` adds the direct
+    beam as a uniform disk.
+    """
+    dirs, mask = projection_directions(projection, width, height)
+    if method == "pixel":
+        rad = radiance(atmosphere, sun_direction, dirs, config, altitude_m=altitude_m, units=units)
+    elif method == "map":
+        rad = sample_sky_map(sky_map(atmosphere, sun_direction, config, altitude_m=altitude_m, units=units), dirs)
+    else:
+        raise ValueError(f"method must be 'pixel' or 'map', got {method!r}")
+    if sun_disk:
+        pixel_rad = np.pi / height  # angular size of a pixel in both projections
+        disk = sun_disk_radiance(atmosphere, sun_direction, dirs, config, altitude_m=altitude_m,
+                                 min_angular_radius_rad=0.75 * pixel_rad)
+        if units == "absolute":
+            disk = disk * atmosphere.solar_irradiance
+        rad = rad + disk
+    rad = jnp.where(mask[..., None], rad, 0.0)
+    return SkyImage(radiance=rad, directions=dirs, mask=mask, wavelengths_nm=atmosphere.wavelengths_nm, units=units)

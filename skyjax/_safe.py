@@ -1,0 +1,74 @@
+"""Safe elementary functions for differentiable code.
+
+Every function here is finite, and has a finite derivative, at the points where the naive
+form would not (``sqrt`` at 0, ``expm1(x) / x`` at 0, the fraction of a disk above a line at
+its tangent points). The trick is the "double where": make the input safe first, compute,
+then select, so that the branch a ``where`` discards never sees a singular value.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def safe_sqrt(x):
+    """``sqrt(max(x, 0))`` with derivative ``1 / (2 sqrt(x))`` for ``x > 0`` and 0 for ``x <= 0``.
+
+    Used for ray-sphere discriminants: at tangency the discriminant is 0 (or a rounding error
+    either side of it) and the plain ``sqrt`` would have an infinite derivative.
+    """
+    positive = x > 0
+    x_safe = jnp.where(positive, x, 1.0)
+    return jnp.where(positive, jnp.sqrt(x_safe), 0.0)
+
+
+def safe_divide(numerator, denominator):
+    """``numerator / denominator``, 0 where ``denominator == 0`` (value and derivative)."""
+    nonzero = denominator != 0
+    denominator_safe = jnp.where(nonzero, denominator, 1.0)
+    return jnp.where(nonzero, numerator / denominator_safe, 0.0)
+
+
+def exprel_nonpositive(x):
+    """``(exp(x) - 1) / x`` for ``x <= 0``, equal to 1 at ``x = 0``.
+
+    Below ``|x| < 1e-3`` the cubic Taylor polynomial ``1 + x/2 + x^2/6`` is used: its
+    truncation error is ``x^3/24 < 5e-11``, below float32 and near float64 rounding.
+    """
+    small = x > -1e-3
+    x_safe = jnp.where(small, -1.0, x)
+    return jnp.where(small, 1.0 + x / 2.0 + x * x / 6.0, jnp.expm1(x_safe) / x_safe)
+
+
+def loglinear_segment_integral(log_f0, log_f1, length):
+    """Integral over a segment of ``length`` of a function whose logarithm is linear.
+
+    With ``f(0) = exp(log_f0)`` and ``f(length) = exp(log_f1)`` the integral is
+    ``length * (f1 - f0) / (log_f1 - log_f0)``; written as
+    ``length * exp(max) * exprel(-|log_f1 - log_f0|)`` it never overflows, is exact for an
+    exponential integrand and reduces to ``length * f0`` when ``f0 == f1``.
+    """
+    upper = jnp.maximum(log_f0, log_f1)
+    return length * jnp.exp(upper) * exprel_nonpositive(-jnp.abs(log_f1 - log_f0))
+
+
+@jax.custom_jvp
+def disk_fraction_above(x):
+    """Fraction of a disk's area above a straight line, ``x`` = (centre height) / (disk radius).
+
+    ``f(x) = 1/2 + (x sqrt(1 - x^2) + asin(x)) / pi`` for ``|x| <= 1``, 0 below, 1 above. Its
+    derivative ``(2/pi) sqrt(1 - x^2)`` is finite everywhere (the separate derivatives of the
+    two terms are not at ``x = +-1``, hence the custom JVP).
+    """
+    xc = jnp.clip(x, -1.0, 1.0)
+    root = safe_sqrt((1.0 - xc) * (1.0 + xc))
+    return 0.5 + (xc * root + jnp.arcsin(xc)) / jnp.pi
+
+
+@disk_fraction_above.defjvp
+def _disk_fraction_above_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    xc = jnp.clip(x, -1.0, 1.0)
+    slope = (2.0 / jnp.pi) * safe_sqrt((1.0 - xc) * (1.0 + xc))
+    return disk_fraction_above(x), slope * dx

@@ -1,0 +1,200 @@
+"""The public sky computations: the sky map over elevation x azimuth, and radiance per direction."""
+
+from __future__ import annotations
+
+import collections
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._atmosphere import Atmosphere, extinction_per_species
+from ._config import SkyConfig
+from ._geometry import direction, map_azimuths, map_elevations, ray_samples
+from ._single import ScatteringMaps, single_scattering_maps, sun_visible_fraction, view_ray_columns
+from ._transmittance import transmittance_table
+
+UNITS = ("relative", "absolute")
+
+# Number of times each jitted entry point has been traced (a Python side effect that runs only
+# while tracing): tests use it to prove that new parameter values do not recompile.
+TRACE_COUNTS: collections.Counter = collections.Counter()
+
+
+class SkyMap(eqx.Module):
+    """Diffuse sky radiance on the map grid.
+
+    Fields:
+        radiance: ``[H, W, L]``, rows of ascending elevation, columns of azimuth; in 1/sr per unit
+            extraterrestrial solar irradiance (``units="relative"``) or W m^-2 sr^-1 nm^-1.
+        elevation: row elevations ``[H]`` [rad].
+        azimuth: column azimuths ``[W]`` [rad] (clockwise from north; periodic).
+        wavelengths_nm: ``[L]`` [nm].
+        sun_direction: ENU unit vector toward the sun ``[3]``.
+        units: ``"relative"`` or ``"absolute"`` (static).
+    """
+
+    radiance: jax.Array
+    elevation: jax.Array
+    azimuth: jax.Array
+    wavelengths_nm: jax.Array
+    sun_direction: jax.Array
+    units: str = eqx.field(static=True, default="relative")
+
+
+def _check_inputs(atmosphere, sun_direction, altitude_m, config, units):
+    if not isinstance(atmosphere, Atmosphere):
+        raise TypeError(f"atmosphere must be a skyjax.Atmosphere, got {type(atmosphere).__name__}")
+    if not isinstance(config, SkyConfig):
+        raise TypeError(f"config must be a skyjax.SkyConfig, got {type(config).__name__}")
+    if units not in UNITS:
+        raise ValueError(f"units must be one of {UNITS}, got {units!r}")
+    dtype = atmosphere.bottom_radius_m.dtype
+    sun = jnp.asarray(sun_direction, dtype=dtype)
+    if sun.shape != (3,):
+        raise ValueError(f"sun_direction must be an ENU vector of shape (3,), got shape {sun.shape}")
+    altitude = jnp.asarray(altitude_m, dtype=dtype)
+    if altitude.shape != ():
+        raise ValueError(f"altitude_m must be a scalar [m], got shape {altitude.shape}")
+    if not isinstance(altitude, jax.core.Tracer):
+        if not np.isfinite(float(altitude)) or float(altitude) < 0:
+            raise ValueError(f"altitude_m must be finite and >= 0 (above the ground) [m], got {float(altitude)}")
+    if not isinstance(sun, jax.core.Tracer):
+        norm = float(jnp.linalg.norm(sun))
+        if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
+            raise ValueError(f"sun_direction must be a unit vector, got norm {norm}")
+    return sun, altitude
+
+
+def _to_units(radiance, atmosphere, units):
+    return radiance * atmosphere.solar_irradiance if units == "absolute" else radiance
+
+
+@eqx.filter_jit
+def _sky_map(atmosphere, sun, altitude, config, units):
+    TRACE_COUNTS["sky_map"] += 1
+    dtype = atmosphere.bottom_radius_m.dtype
+    elevation = jnp.asarray(map_elevations(config), dtype=dtype)
+    azimuth = jnp.asarray(map_azimuths(config), dtype=dtype)
+    views = direction(azimuth[None, :], elevation[:, None])  # [H, W, 3]
+    table = transmittance_table(atmosphere, config)
+    maps = single_scattering_maps(atmosphere, table, sun, views, altitude, config)
+    return SkyMap(
+        radiance=_to_units(maps.radiance, atmosphere, units),
+        elevation=elevation,
+        azimuth=azimuth,
+        wavelengths_nm=atmosphere.wavelengths_nm,
+        sun_direction=sun,
+        units=units,
+    )
+
+
+def sky_map(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0, units="relative") -> SkyMap:
+    """The seed's sky map: diffuse radiance over the elevation x azimuth grid of ``config``.
+
+    Args:
+        atmosphere: the physical parameters.
+        sun_direction: ENU unit vector toward the sun ``[3]`` (:func:`skyjax.sun_direction`).
+        config: resolutions and method (static: a new config compiles anew).
+        altitude_m: viewer altitude above the ground [m], any value >= 0 (space included).
+        units: ``"relative"`` (1/sr per unit solar irradiance) or ``"absolute"``
+            (W m^-2 sr^-1 nm^-1, with ``atmosphere.solar_irradiance``).
+
+    Returns:
+        a :class:`SkyMap`; ``radiance`` has shape ``[H, W, L]``.
+    """
+    sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
+    return _sky_map(atmosphere, sun, altitude, config, units)
+
+
+@eqx.filter_jit
+def _radiance(atmosphere, sun, views, altitude, config, units):
+    TRACE_COUNTS["radiance"] += 1
+    table = transmittance_table(atmosphere, config)
+    shape = views.shape[:-1]
+    flat = views.reshape(-1, 3)
+    flat = flat / jnp.linalg.norm(flat, axis=-1, keepdims=True)
+
+    def one(view):
+        return single_scattering_maps(atmosphere, table, sun, view, altitude, config).radiance
+
+    if config.ray_batch_size is None or flat.shape[0] <= config.ray_batch_size:
+        out = jax.vmap(one)(flat)
+    else:
+        out = jax.lax.map(one, flat, batch_size=config.ray_batch_size)
+    return _to_units(out.reshape(*shape, -1), atmosphere, units)
+
+
+def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: SkyConfig = SkyConfig(), *, altitude_m=10.0, units="relative"):
+    """Diffuse sky radiance ``[..., L]`` for any array of ENU unit view directions ``[..., 3]``.
+
+    Computed ray by ray (no interpolation from a map), in chunks of ``config.ray_batch_size`` rays.
+    Same units and arguments as :func:`sky_map`.
+    """
+    sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
+    views = jnp.asarray(view_directions, dtype=sun.dtype)
+    if views.ndim < 1 or views.shape[-1] != 3:
+        raise ValueError(f"view_directions must have shape [..., 3], got {views.shape}")
+    if not isinstance(views, jax.core.Tracer) and views.size:
+        norms = np.linalg.norm(np.asarray(views), axis=-1)
+        if not np.all(np.isfinite(norms)) or np.any(norms < 1e-6):
+            raise ValueError("view_directions must be finite, non-zero vectors")
+    return _radiance(atmosphere, sun, views, altitude, config, units)
+
+
+@eqx.filter_jit
+def _maps(atmosphere, sun, views, altitude, config):
+    table = transmittance_table(atmosphere, config)
+    return single_scattering_maps(atmosphere, table, sun, views, altitude, config)
+
+
+def scattering_maps(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0, view_directions=None) -> ScatteringMaps:
+    """Every intermediate map (density, illumination, phase, attenuation, scattering) on the map
+    grid of ``config`` or for ``view_directions [..., 3]``; see :class:`ScatteringMaps`."""
+    sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
+    if view_directions is None:
+        elevation = jnp.asarray(map_elevations(config), dtype=sun.dtype)
+        azimuth = jnp.asarray(map_azimuths(config), dtype=sun.dtype)
+        view_directions = direction(azimuth[None, :], elevation[:, None])
+    return _maps(atmosphere, sun, jnp.asarray(view_directions, dtype=sun.dtype), altitude, config)
+
+
+@eqx.filter_jit
+def _sun_transmittance(atmosphere, sun, altitude, config):
+    samples = ray_samples(atmosphere, altitude, sun[2], config)
+    _, _, column = view_ray_columns(atmosphere, samples)
+    tau = column[..., -1, :] @ extinction_per_species(atmosphere)
+    visible = sun_visible_fraction(atmosphere, jnp.minimum(altitude, atmosphere.top_altitude_m), sun[2])
+    return jnp.where(samples.hits_ground, 0.0, jnp.exp(-tau) * visible)
+
+
+def sun_transmittance(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0):
+    """Transmittance of the direct solar beam to the viewer ``[L]`` [-], times the visible
+    fraction of the sun's disk above the horizon (the direct beam, kept apart from the sky)."""
+    sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
+    return _sun_transmittance(atmosphere, sun, altitude, config)
+
+
+def sample_sky_map(sky: SkyMap, view_directions):
+    """Bilinear interpolation of a :class:`SkyMap` at view directions ``[..., 3]`` -> ``[..., L]``.
+
+    Elevations outside the map's range take the nearest row; azimuth wraps around.
+    """
+    views = jnp.asarray(view_directions, dtype=sky.radiance.dtype)
+    x, y, z = views[..., 0], views[..., 1], views[..., 2]
+    elevation = jnp.arctan2(z, jnp.hypot(x, y))
+    azimuth = jnp.mod(jnp.arctan2(x, y), 2.0 * jnp.pi)
+    n_el, n_az = sky.radiance.shape[:2]
+    row = jnp.interp(elevation, sky.elevation, jnp.arange(n_el, dtype=views.dtype))
+    col = azimuth / (2.0 * jnp.pi) * n_az
+    r0 = jnp.clip(jnp.floor(row).astype(jnp.int32), 0, n_el - 2)
+    fr = (row - r0)[..., None]
+    c0 = jnp.floor(col).astype(jnp.int32)
+    fc = (col - c0)[..., None]
+    c0 = jnp.mod(c0, n_az)
+    c1 = jnp.mod(c0 + 1, n_az)
+    rad = sky.radiance
+    top = rad[r0 + 1, c0] * (1 - fc) + rad[r0 + 1, c1] * fc
+    bottom = rad[r0, c0] * (1 - fc) + rad[r0, c1] * fc
+    return bottom * (1 - fr) + top * fr

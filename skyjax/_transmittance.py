@@ -1,0 +1,120 @@
+"""The transmittance table: column densities from any point to the top of the atmosphere.
+
+For a point at altitude ``h`` and a direction of zenith cosine ``mu`` that does not hit the
+ground, the table stores the column density of each species along the ray to the top,
+``N_s(h, mu) = integral_0^d rho_s(h(t)) dt`` [m]. The optical depth at any wavelength is then
+``tau = sum_s N_s k_s(lambda)`` (:func:`~skyjax._atmosphere.extinction_per_species`), so the
+table depends on the profiles (scale heights, radii) but not on the coefficients: changing the
+aerosol density or a scattering coefficient needs no new table.
+
+Parametrisation (Bruneton 2017, "Precomputed atmospheric scattering: a new implementation"):
+with ``H = sqrt(top^2 - R^2)`` and ``rho = sqrt(r^2 - R^2)``, ``x_r = rho / H`` and
+``x_mu = (d - d_min) / (d_max - d_min)`` with ``d_min = top - r``, ``d_max = rho + H``; both are in
+[0, 1] and spread the table's resolution where transmittance varies fastest (near the horizon).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax.scipy.ndimage import map_coordinates
+
+from ._atmosphere import exponential_log_density, ozone_density, scale_heights
+from ._config import SkyConfig
+from ._geometry import distance_to_top
+from ._safe import loglinear_segment_integral, safe_divide, safe_sqrt
+
+
+class TransmittanceTable(eqx.Module):
+    """Column densities to the top ``[species=3, n_r, n_mu]`` [m] (Rayleigh, aerosol, ozone)."""
+
+    column_m: jax.Array
+
+
+def _horizon_radius(atmosphere):
+    R = atmosphere.bottom_radius_m
+    top = atmosphere.top_altitude_m
+    return safe_sqrt(top * (2.0 * R + top))  # H = sqrt(top_r^2 - R^2)
+
+
+def uv_from_altitude_mu(atmosphere, altitude_m, mu):
+    """Table coordinates (x_r, x_mu) in [0, 1] of a point and direction (clamped to the table)."""
+    R = atmosphere.bottom_radius_m
+    H = _horizon_radius(atmosphere)
+    h = jnp.clip(altitude_m, 0.0, atmosphere.top_altitude_m)
+    rho = safe_sqrt(h * (2.0 * R + h))
+    d = distance_to_top(atmosphere, h, mu)
+    d_min = atmosphere.top_altitude_m - h
+    d_max = rho + H
+    x_mu = safe_divide(d - d_min, d_max - d_min)
+    return rho / H, jnp.clip(x_mu, 0.0, 1.0)
+
+
+def altitude_mu_from_uv(atmosphere, x_r, x_mu):
+    """Inverse of :func:`uv_from_altitude_mu`: (altitude [m], mu) of table coordinates."""
+    R = atmosphere.bottom_radius_m
+    H = _horizon_radius(atmosphere)
+    rho = H * x_r
+    r = jnp.sqrt(rho * rho + R * R)
+    altitude = jnp.minimum(rho * rho / (r + R), atmosphere.top_altitude_m)  # r - R without cancellation
+    d_min = atmosphere.top_altitude_m - altitude
+    d_max = rho + H
+    d = d_min + x_mu * (d_max - d_min)
+    # mu = (H^2 - rho^2 - d^2) / (2 r d), with H^2 - rho^2 = top_r^2 - r^2 = d_min (d_min + 2 r) so that
+    # the ray straight up (d = d_min) gets mu = 1 exactly, even at the top where d_min -> 0.
+    mu = safe_divide(d_min * (d_min + 2.0 * r) - d * d, 2.0 * r * d)
+    mu = jnp.where(d > 0, mu, 1.0)
+    return altitude, jnp.clip(mu, -1.0, 1.0)
+
+
+def compute_column_to_top(atmosphere, altitude_m, mu, steps: int):
+    """Column densities ``[..., 3]`` [m] from (altitude, mu) to the top, by direct quadrature.
+
+    ``steps`` segments with ``t_j = d (j / steps)^2`` (dense near the start, where an upward ray
+    sees its densest air). Exponential species use the log-linear rule (exact for a constant
+    vertical gradient), ozone the trapezoid rule.
+    """
+    R = atmosphere.bottom_radius_m
+    d = distance_to_top(atmosphere, altitude_m, mu)
+    u = jnp.linspace(0.0, 1.0, steps + 1, dtype=d.dtype)
+    t = d[..., None] * u * u  # [..., steps + 1]
+    r = (R + altitude_m)[..., None]
+    # h(t) = h + (r(t) - r), with r(t) - r = (2 r mu t + t^2) / (r(t) + r).
+    rise = (2.0 * r * mu[..., None] * t + t * t)
+    r_t = jnp.sqrt(r * r + rise)  # >= r_min^2 > 0 on the rays the table holds
+    h_t = jnp.maximum(altitude_m[..., None] + rise / (r_t + r), 0.0)
+    dt = jnp.diff(t, axis=-1)
+    columns = []
+    for scale in scale_heights(atmosphere):
+        log_rho = exponential_log_density(h_t, scale)
+        columns.append(jnp.sum(loglinear_segment_integral(log_rho[..., :-1], log_rho[..., 1:], dt), axis=-1))
+    rho_o = ozone_density(atmosphere, h_t)
+    columns.append(jnp.sum(0.5 * (rho_o[..., :-1] + rho_o[..., 1:]) * dt, axis=-1))
+    return jnp.stack(columns, axis=-1)
+
+
+def transmittance_table(atmosphere, config: SkyConfig) -> TransmittanceTable:
+    """Precompute the column-density table on the (x_r, x_mu) grid of ``config.transmittance_shape``."""
+    n_r, n_mu = config.transmittance_shape
+    dtype = atmosphere.bottom_radius_m.dtype
+    x_r = jnp.linspace(0.0, 1.0, n_r, dtype=dtype)
+    x_mu = jnp.linspace(0.0, 1.0, n_mu, dtype=dtype)
+    altitude, mu = altitude_mu_from_uv(atmosphere, x_r[:, None], x_mu[None, :])
+    column = compute_column_to_top(atmosphere, altitude, mu, config.transmittance_steps)
+    return TransmittanceTable(column_m=jnp.moveaxis(column, -1, 0))
+
+
+def lookup_column_to_top(table: TransmittanceTable, atmosphere, altitude_m, mu):
+    """Column densities ``[..., 3]`` [m] to the top, bilinearly interpolated from the table.
+
+    Directions below the horizon get the horizon's value (callers multiply by the visible fraction
+    of the sun, which is 0 there).
+    """
+    x_r, x_mu = uv_from_altitude_mu(atmosphere, altitude_m, mu)
+    n_r, n_mu = table.column_m.shape[1:]
+    coords = [x_r * (n_r - 1), x_mu * (n_mu - 1)]
+    return jnp.stack(
+        [map_coordinates(species, coords, order=1, mode="nearest") for species in table.column_m],
+        axis=-1,
+    )
