@@ -39,8 +39,8 @@ class SkyConfig:
     elevation_spacing: str = "horizon"
     shell_count: int = 40
     shell_placement: str = "quadratic"
-    transmittance_shape: tuple[int, int] = (64, 256)
-    transmittance_steps: int = 128
+    transmittance_shape: tuple[int, int] = (64, 128)
+    transmittance_steps: int = 32
     orders: int = 1
     ray_batch_size: int | None = 65536
 

@@ -152,11 +152,18 @@ def ray_samples(atmosphere, viewer_altitude_m, mu, config: SkyConfig) -> RaySamp
     h_a = jnp.where(use_a, h_a, jnp.where(use_b, h_b[..., :1], h_a))
     t_b = jnp.where(use_b, t_b, t_a[..., -1:])
     h_b = jnp.where(use_b, h_b, h_a[..., -1:])
+    # The two parts meet at the lowest point, computed by two formulas that may differ by an ulp:
+    # a running maximum keeps the distances non-decreasing, so no segment has negative length.
+    distance = jax.lax.cummax(jnp.concatenate([t_a, t_b], axis=-1), axis=distance_axis(t_a))
     return RaySamples(
-        distance_m=jnp.concatenate([t_a, t_b], axis=-1),
+        distance_m=distance,
         altitude_m=jnp.concatenate([h_a, h_b], axis=-1),
         hits_ground=hits_ground[..., 0],
     )
+
+
+def distance_axis(x):
+    return x.ndim - 1
 
 
 def distance_to_top(atmosphere, altitude_m, mu):

@@ -63,7 +63,9 @@ def disk_fraction_above(x):
     """
     xc = jnp.clip(x, -1.0, 1.0)
     root = safe_sqrt((1.0 - xc) * (1.0 + xc))
-    return 0.5 + (xc * root + jnp.arcsin(xc)) / jnp.pi
+    fraction = jnp.clip(0.5 + (xc * root + jnp.arcsin(xc)) / jnp.pi, 0.0, 1.0)
+    # Exactly 0 and 1 beyond the tangent points (the formula leaves rounding residues there).
+    return jnp.where(x <= -1.0, 0.0, jnp.where(x >= 1.0, 1.0, fraction))
 
 
 @disk_fraction_above.defjvp

@@ -52,6 +52,7 @@ def _check_inputs(atmosphere, sun_direction, altitude_m, config, units):
         raise ValueError(f"units must be one of {UNITS}, got {units!r}")
     dtype = atmosphere.bottom_radius_m.dtype
     sun = jnp.asarray(sun_direction, dtype=dtype)
+    atmosphere = canonical_atmosphere(atmosphere)
     if sun.shape != (3,):
         raise ValueError(f"sun_direction must be an ENU vector of shape (3,), got shape {sun.shape}")
     altitude = jnp.asarray(altitude_m, dtype=dtype)
@@ -64,7 +65,17 @@ def _check_inputs(atmosphere, sun_direction, altitude_m, config, units):
         norm = float(jnp.linalg.norm(sun))
         if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
             raise ValueError(f"sun_direction must be a unit vector, got norm {norm}")
-    return sun, altitude
+    return atmosphere, sun, altitude
+
+
+def canonical_atmosphere(atmosphere: Atmosphere) -> Atmosphere:
+    """The atmosphere with every leaf a strongly typed array of the floating dtype.
+
+    A leaf replaced by ``jnp.asarray(2.0)`` is weakly typed; without this a jitted function would
+    compile again for it.
+    """
+    dtype = jnp.result_type(float)
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), atmosphere)
 
 
 def _to_units(radiance, atmosphere, units):
@@ -104,7 +115,7 @@ def sky_map(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig
     Returns:
         a :class:`SkyMap`; ``radiance`` has shape ``[H, W, L]``.
     """
-    sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
+    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
     return _sky_map(atmosphere, sun, altitude, config, units)
 
 
@@ -132,7 +143,7 @@ def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: Sky
     Computed ray by ray (no interpolation from a map), in chunks of ``config.ray_batch_size`` rays.
     Same units and arguments as :func:`sky_map`.
     """
-    sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
+    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
     views = jnp.asarray(view_directions, dtype=sun.dtype)
     if views.ndim < 1 or views.shape[-1] != 3:
         raise ValueError(f"view_directions must have shape [..., 3], got {views.shape}")
@@ -152,7 +163,7 @@ def _maps(atmosphere, sun, views, altitude, config):
 def scattering_maps(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0, view_directions=None) -> ScatteringMaps:
     """Every intermediate map (density, illumination, phase, attenuation, scattering) on the map
     grid of ``config`` or for ``view_directions [..., 3]``; see :class:`ScatteringMaps`."""
-    sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
+    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
     if view_directions is None:
         elevation = jnp.asarray(map_elevations(config), dtype=sun.dtype)
         azimuth = jnp.asarray(map_azimuths(config), dtype=sun.dtype)
@@ -172,7 +183,7 @@ def _sun_transmittance(atmosphere, sun, altitude, config):
 def sun_transmittance(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0):
     """Transmittance of the direct solar beam to the viewer ``[L]`` [-], times the visible
     fraction of the sun's disk above the horizon (the direct beam, kept apart from the sky)."""
-    sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
+    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
     return _sun_transmittance(atmosphere, sun, altitude, config)
 
 

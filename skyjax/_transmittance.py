@@ -11,6 +11,11 @@ Parametrisation (Bruneton 2017, "Precomputed atmospheric scattering: a new imple
 with ``H = sqrt(top^2 - R^2)`` and ``rho = sqrt(r^2 - R^2)``, ``x_r = rho / H`` and
 ``x_mu = (d - d_min) / (d_max - d_min)`` with ``d_min = top - r``, ``d_max = rho + H``; both are in
 [0, 1] and spread the table's resolution where transmittance varies fastest (near the horizon).
+
+The table holds ``log(N_s + eps_s)`` rather than ``N_s``: columns of exponential profiles vary
+exponentially with altitude, so their logarithm interpolates linearly with far smaller error
+(``eps_s`` = 1e-6 of a scale height keeps the logarithm finite where ``N_s = 0``, at the top; it
+changes optical depths by less than 1e-6 of a vertical column).
 """
 
 from __future__ import annotations
@@ -18,7 +23,6 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jax.scipy.ndimage import map_coordinates
 
 from ._atmosphere import exponential_log_density, ozone_density, scale_heights
 from ._config import SkyConfig
@@ -27,9 +31,11 @@ from ._safe import loglinear_segment_integral, safe_divide, safe_sqrt
 
 
 class TransmittanceTable(eqx.Module):
-    """Column densities to the top ``[species=3, n_r, n_mu]`` [m] (Rayleigh, aerosol, ozone)."""
+    """Logarithms of the column densities to the top, ``log(N + eps)`` ``[species=3, n_r, n_mu]``
+    (Rayleigh, aerosol, ozone; N and eps in m), and ``eps [3]`` [m]."""
 
-    column_m: jax.Array
+    log_column: jax.Array
+    epsilon_m: jax.Array
 
 
 def _horizon_radius(atmosphere):
@@ -102,7 +108,13 @@ def transmittance_table(atmosphere, config: SkyConfig) -> TransmittanceTable:
     x_mu = jnp.linspace(0.0, 1.0, n_mu, dtype=dtype)
     altitude, mu = altitude_mu_from_uv(atmosphere, x_r[:, None], x_mu[None, :])
     column = compute_column_to_top(atmosphere, altitude, mu, config.transmittance_steps)
-    return TransmittanceTable(column_m=jnp.moveaxis(column, -1, 0))
+    epsilon = _column_epsilon(atmosphere)
+    return TransmittanceTable(log_column=jnp.moveaxis(jnp.log(column + epsilon), -1, 0), epsilon_m=epsilon)
+
+
+def _column_epsilon(atmosphere):
+    scales = jnp.concatenate([scale_heights(atmosphere), atmosphere.ozone_half_width_m[None]])
+    return 1e-6 * scales
 
 
 def lookup_column_to_top(table: TransmittanceTable, atmosphere, altitude_m, mu):
@@ -112,9 +124,19 @@ def lookup_column_to_top(table: TransmittanceTable, atmosphere, altitude_m, mu):
     of the sun, which is 0 there).
     """
     x_r, x_mu = uv_from_altitude_mu(atmosphere, altitude_m, mu)
-    n_r, n_mu = table.column_m.shape[1:]
-    coords = [x_r * (n_r - 1), x_mu * (n_mu - 1)]
-    return jnp.stack(
-        [map_coordinates(species, coords, order=1, mode="nearest") for species in table.column_m],
-        axis=-1,
-    )
+    n_r, n_mu = table.log_column.shape[1:]
+    # Interpolate log N along altitude (exponential there) and N itself along x_mu (about
+    # linear in the distance to the top there).
+    u = jnp.clip(x_r * (n_r - 1), 0.0, n_r - 1)
+    v = jnp.clip(x_mu * (n_mu - 1), 0.0, n_mu - 1)
+    i0 = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, n_r - 2)
+    j0 = jnp.clip(jnp.floor(v).astype(jnp.int32), 0, n_mu - 2)
+    fu = (u - i0)[..., None]
+    fv = (v - j0)[..., None]
+    table_last = jnp.moveaxis(table.log_column, 0, -1)  # [n_r, n_mu, 3]
+
+    def along_r(j):
+        return jnp.exp((1.0 - fu) * table_last[i0, j] + fu * table_last[i0 + 1, j])
+
+    column = (1.0 - fv) * along_r(j0) + fv * along_r(j0 + 1)
+    return jnp.maximum(column - table.epsilon_m, 0.0)

@@ -1,0 +1,38 @@
+"""Shared fixtures. A non-Earth planet is used wherever a test does not compare with Earth data,
+so that no Earth constant can hide in the code."""
+
+import jax
+import pytest
+
+import skyjax
+
+
+@pytest.fixture
+def x64():
+    """Run the test body in float64 (reference comparisons)."""
+    with jax.enable_x64(True):
+        yield
+
+
+def alien_atmosphere(**overrides):
+    """A small, thin-aired planet: radius 3390 km, atmosphere 80 km deep, H_R 11 km, H_M 2 km."""
+    params = dict(
+        wavelengths_nm=[450.0, 600.0, 750.0],
+        bottom_radius_m=3_390_000.0,
+        top_radius_m=3_470_000.0,
+        rayleigh_scattering=[4.0e-6, 1.3e-6, 0.53e-6],
+        rayleigh_scale_height_m=11_000.0,
+        mie_scattering=[2.0e-6, 1.9e-6, 1.8e-6],
+        mie_extinction=[2.6e-6, 2.5e-6, 2.4e-6],
+        mie_scale_height_m=2_000.0,
+        mie_g=0.6,
+        ground_albedo=0.25,
+        solar_irradiance=[1.0, 1.0, 1.0],
+    )
+    params.update(overrides)
+    return skyjax.Atmosphere(**params)
+
+
+@pytest.fixture
+def alien():
+    return alien_atmosphere()

@@ -1,0 +1,90 @@
+"""The Atmosphere module and SkyConfig: presets, explicit construction, refused input."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import skyjax
+
+from conftest import alien_atmosphere
+
+
+def test_earth_preset_values():
+    atm = skyjax.Atmosphere.earth()
+    np.testing.assert_allclose(atm.rayleigh_scattering, [5.802e-6, 13.558e-6, 33.1e-6], rtol=1e-3)
+    np.testing.assert_allclose(atm.mie_scattering, 3.996e-6, rtol=1e-6)
+    np.testing.assert_allclose(atm.mie_extinction, 4.44e-6, rtol=1e-6)
+    assert float(atm.rayleigh_scale_height_m) == 8000.0 and float(atm.mie_scale_height_m) == 1200.0
+    assert float(atm.mie_g) == pytest.approx(0.8)
+    assert float(atm.bottom_radius_m) == 6.36e6 and float(atm.top_radius_m) == 6.42e6
+    # ASTM G-173 extraterrestrial irradiance near 550 nm is about 1.86 W m^-2 nm^-1.
+    assert 1.75 < float(atm.solar_irradiance[1]) < 1.95
+
+
+def test_spectral_preset_and_hazy():
+    wl = np.linspace(400, 700, 16)
+    atm = skyjax.Atmosphere.earth(wl)
+    assert atm.rayleigh_scattering.shape == (16,)
+    ratio = np.asarray(atm.rayleigh_scattering[0] / atm.rayleigh_scattering[-1])
+    assert ratio == pytest.approx((700 / 400) ** 4, rel=1e-5)
+    assert float(skyjax.Atmosphere.hazy().aerosol_density) > 1.0
+
+
+def test_explicit_arrays_and_broadcasting(alien):
+    assert alien.num_wavelengths == 3
+    assert alien.ground_albedo.shape == (3,) and alien.ozone_absorption.shape == (3,)
+    d = alien.to_dict()
+    again = skyjax.Atmosphere.from_dict(d)
+    for name in ("rayleigh_scattering", "mie_g", "bottom_radius_m"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(alien, name))
+
+
+@pytest.mark.parametrize(
+    "change, name",
+    [
+        (dict(aerosol_density=-1.0), "aerosol_density"),
+        (dict(aerosol_density=float("nan")), "aerosol_density"),
+        (dict(mie_g=1.0), "mie_g"),
+        (dict(mie_g=-1.5), "mie_g"),
+        (dict(top_radius_m=3_390_000.0), "top_radius_m"),
+        (dict(wavelengths_nm=[]), "wavelengths_nm"),
+        (dict(rayleigh_scattering=[1e-6, 2e-6]), "rayleigh_scattering"),
+        (dict(mie_extinction=[1e-6, 1e-6, 1e-6]), "mie_extinction"),
+        (dict(ground_albedo=1.5), "ground_albedo"),
+        (dict(mie_phase_function="rayleigh"), "mie_phase_function"),
+    ],
+)
+def test_invalid_atmosphere_is_refused_naming_the_parameter(change, name):
+    with pytest.raises(ValueError, match=name):
+        alien_atmosphere(**change)
+
+
+def test_invalid_config_is_refused():
+    with pytest.raises(ValueError, match="shell_count"):
+        skyjax.SkyConfig(shell_count=1)
+    with pytest.raises(ValueError, match="elevation_range_deg"):
+        skyjax.SkyConfig(elevation_range_deg=(10, 5))
+    with pytest.raises(NotImplementedError, match="orders"):
+        skyjax.SkyConfig(orders=2)
+    assert hash(skyjax.SkyConfig()) == hash(skyjax.SkyConfig())
+
+
+def test_invalid_call_arguments_are_refused(alien):
+    sun = skyjax.sun_direction(0, 30)
+    with pytest.raises(ValueError, match="altitude_m"):
+        skyjax.sky_map(alien, sun, altitude_m=-5.0)
+    with pytest.raises(ValueError, match="sun_direction"):
+        skyjax.sky_map(alien, jnp.array([0.0, 0.0, 2.0]))
+    with pytest.raises(ValueError, match="view_directions"):
+        skyjax.radiance(alien, sun, jnp.ones((4, 2)))
+    with pytest.raises(ValueError, match="units"):
+        skyjax.sky_map(alien, sun, units="lumens")
+
+
+def test_atmosphere_is_a_pytree_of_arrays(alien):
+    leaves = jax.tree_util.tree_leaves(alien)
+    assert len(leaves) == 17 and all(eqx.is_array(x) for x in leaves)
+    changed = eqx.tree_at(lambda a: a.aerosol_density, alien, jnp.asarray(2.0))
+    assert float(changed.aerosol_density) == 2.0 and changed.mie_phase_function == alien.mie_phase_function
