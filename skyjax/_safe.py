@@ -33,12 +33,15 @@ def safe_divide(numerator, denominator):
 def exprel_nonpositive(x):
     """``(exp(x) - 1) / x`` for ``x <= 0``, equal to 1 at ``x = 0``.
 
-    Below ``|x| < 1e-3`` the cubic Taylor polynomial ``1 + x/2 + x^2/6`` is used: its
-    truncation error is ``x^3/24 < 5e-11``, below float32 and near float64 rounding.
+    For ``|x| < 0.1`` the Taylor polynomial to ``x^6`` (truncation ``|x|^7 / 8! < 3e-12``
+    relative); beyond it ``(exp(x) - 1) / x``, whose cancellation costs at most ``eps / 0.1``
+    (6e-7 in float32). ``exp`` rather than ``expm1``: XLA vectorises it on CPU, ``expm1`` it does
+    not (20 x slower here).
     """
-    small = x > -1e-3
+    small = x > -0.1
     x_safe = jnp.where(small, -1.0, x)
-    return jnp.where(small, 1.0 + x / 2.0 + x * x / 6.0, jnp.expm1(x_safe) / x_safe)
+    taylor = 1.0 + x * (1 / 2 + x * (1 / 6 + x * (1 / 24 + x * (1 / 120 + x * (1 / 720 + x / 5040)))))
+    return jnp.where(small, taylor, (jnp.exp(x_safe) - 1.0) / x_safe)
 
 
 def loglinear_segment_integral(log_f0, log_f1, length):

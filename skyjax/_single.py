@@ -81,7 +81,9 @@ def view_ray_columns(atmosphere, samples: RaySamples):
         ],
         axis=-1,
     )
-    column = jnp.concatenate([jnp.zeros_like(segment_column[..., :1, :]), jnp.cumsum(segment_column, axis=-2)], axis=-2)
+    # Running sum along the ray (a log-depth scan: faster than cumsum on CPU).
+    running = jax.lax.associative_scan(jnp.add, segment_column, axis=segment_column.ndim - 2)
+    column = jnp.concatenate([jnp.zeros_like(segment_column[..., :1, :]), running], axis=-2)
     return log_rho, density, column
 
 

@@ -192,11 +192,11 @@ def test_altitudes_from_ground_to_space_are_finite():
 
 def test_single_scattering_matches_disort_plane_parallel(x64):
     # DISORT's exact single-scattering quadrature (reference error < 1e-5) for a plane-parallel
-    # 100 km atmosphere; planet radius 1e9 m here. Tolerances: the default configuration's
+    # 100 km atmosphere; planet radius 1e10 m here (the plane-parallel limit to 6e-5). Tolerances: the default configuration's
     # quadrature error, measured at up to 8e-4 (against 400 shells), median 1e-4.
     d = np.load(DATA)
     for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
-        atm = skyjax.Atmosphere.earth(d["wavelength_nm"], bottom_radius_m=1e9, top_radius_m=1e9 + 1e5,
+        atm = skyjax.Atmosphere.earth(d["wavelength_nm"], bottom_radius_m=1e10, top_radius_m=1e10 + 1e5,
                                       aerosol_density=aerosol)
         errors = []
         for i, sun_zenith in enumerate(d["sun_zenith_deg"]):
@@ -220,7 +220,7 @@ def test_single_scattering_matches_spherical_monte_carlo(x64):
     errors = np.abs(L / d["mc_order1"] - 1)
     assert np.median(errors) < 1e-3 and errors.max() < 5e-3, (np.median(errors), errors.max())
     # A fine configuration agrees within the Monte Carlo noise (4 sigma, over 171 values).
-    fine = skyjax.SkyConfig(shell_count=300, transmittance_shape=(128, 256))
+    fine = skyjax.SkyConfig(shell_count=300, transmittance_shape=(128, 256), transmittance_steps=256)
     L = np.asarray(skyjax.radiance(atm, sun, views, fine, altitude_m=10.0))
     z = np.abs(L - d["mc_order1"]) / d["mc_order1_se"]
     assert z.max() < 4.0, z.max()

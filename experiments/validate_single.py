@@ -1,0 +1,120 @@
+"""Single scattering against the independent references in ../shared/reference/ (full grids).
+
+- DISORT's exact single-scattering quadrature (plane-parallel, 100 km, Rayleigh and Rayleigh +
+  aerosol, sun zenith 0-75 deg, view zenith 0-85 deg, every 2 deg of azimuth): skyjax with a
+  1e10 m planet (the plane-parallel limit: at 85 deg a 1e9 m planet still differs by 7e-4),
+  viewer on the ground, float64.
+- The spherical Monte Carlo's order-1 tally (sun at 10 deg, horizon views, black ground), with
+  its standard errors.
+
+For the default configuration and a fine one. Writes experiments/results/validate_single.json
+and validate_single.png (relative error against view zenith).
+
+    python experiments/validate_single.py [--reference ../shared/reference]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _bench import environment, write_json  # noqa: E402
+
+import skyjax  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+RESULTS = os.path.join(HERE, "results")
+CONFIGS = {
+    "default": skyjax.SkyConfig(),
+    "fine": skyjax.SkyConfig(shell_count=300, transmittance_shape=(128, 256), transmittance_steps=256),
+}
+
+
+def _stats(rel):
+    a = np.abs(rel)
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
+
+
+def disort(reference, config):
+    out = {}
+    curves = {}
+    for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
+        d = np.load(os.path.join(reference, "disort", f"{name}.npz"))
+        atm = skyjax.Atmosphere.earth(d["wavelength_nm"], bottom_radius_m=1e10, top_radius_m=1e10 + 1e5,
+                                      aerosol_density=aerosol)
+        vz = np.deg2rad(d["view_zenith_deg"])[:, None]
+        ra = np.deg2rad(d["rel_azimuth_deg"])[None, :]
+        views = skyjax.direction(jnp.asarray(ra + 0 * vz), jnp.asarray(np.pi / 2 - vz + 0 * ra))
+        for i, sz in enumerate(d["sun_zenith_deg"]):
+            sun = skyjax.sun_direction(0.0, 90.0 - sz)
+            L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=0.0))
+            rel = L / d["radiance_ss"][:, i].transpose(1, 2, 0) - 1
+            out[f"{name}_sun_zenith_{sz:g}"] = _stats(rel)
+            curves[f"{name} sza {sz:g}"] = (d["view_zenith_deg"], np.abs(rel).max(axis=(1, 2)))
+    return out, curves
+
+
+def monte_carlo(reference, config):
+    m = np.load(os.path.join(reference, "montecarlo", "mc_b_rayleigh_mie_top6420km_h10m_sun+10.npz"))
+    atm = skyjax.Atmosphere.earth(m["wavelengths_nm"])
+    sun = skyjax.sun_direction(0.0, float(m["sun_elevation_deg"]))
+    views = skyjax.direction(jnp.deg2rad(m["view_rel_azimuth_deg"]), jnp.deg2rad(m["view_elevation_deg"]))
+    L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=float(m["viewer_altitude_m"])))
+    rel = L / m["order1_a000"] - 1
+    z = (L - m["order1_a000"]) / m["order1_a000_se"]
+    horizon = m["view_elevation_deg"] <= 1.0
+    return {**_stats(rel), "max_abs_z": float(np.abs(z).max()), "median_abs_z": float(np.median(np.abs(z))),
+            "horizon_max": float(np.abs(rel[horizon]).max())}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reference", default=os.path.join(HERE, "..", "..", "shared", "reference"))
+    args = parser.parse_args()
+    payload = {"environment": environment(), "configs": {}, "results": {}}
+    curves_by_config = {}
+    for label, config in CONFIGS.items():
+        start = time.perf_counter()
+        d, curves = disort(args.reference, config)
+        mc = monte_carlo(args.reference, config)
+        payload["configs"][label] = config.to_dict()
+        payload["results"][label] = {"disort_single_scattering": d, "montecarlo_order1": mc}
+        curves_by_config[label] = curves
+        worst = max(v["max"] for v in d.values())
+        print(f"{label:8s} DISORT ss: worst max {worst:.2e}, worst median {max(v['median'] for v in d.values()):.2e}; "
+              f"MC order 1: median {mc['median']:.2e}, max {mc['max']:.2e}, max |z| {mc['max_abs_z']:.1f} "
+              f"({time.perf_counter() - start:.0f} s)")
+    write_json(os.path.join(RESULTS, "validate_single.json"), payload)
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib not installed: no plot")
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    for ax, (label, curves) in zip(axes, curves_by_config.items()):
+        for name, (x, y) in curves.items():
+            ax.semilogy(x, np.maximum(y, 1e-7), label=name, lw=1)
+        ax.set_title(f"{label} configuration")
+        ax.set_xlabel("view zenith [deg]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("max |relative error| over azimuth, wavelength")
+    axes[1].legend(fontsize=6, ncol=2)
+    fig.suptitle("Single scattering against DISORT's exact quadrature (plane-parallel)")
+    fig.tight_layout()
+    fig.savefig(os.path.join(RESULTS, "validate_single.png"), dpi=90)
+
+
+if __name__ == "__main__":
+    main()
