@@ -148,10 +148,9 @@ class Atmosphere(eqx.Module):
         self.ozone_half_width_m = scalar("ozone_half_width_m", ozone_half_width_m)
         self.ground_albedo = spectral("ground_albedo", ground_albedo)
         if solar_irradiance is None:
-            wl = self.wavelengths_nm
-            if not _is_concrete(wl):
+            if not _is_concrete(wavelengths_nm):
                 raise ValueError("solar_irradiance must be given when wavelengths_nm is traced")
-            solar_irradiance = solar_irradiance_for(np.asarray(wl))
+            solar_irradiance = solar_irradiance_for(np.asarray(wavelengths_nm))
         self.solar_irradiance = spectral("solar_irradiance", solar_irradiance)
         self.sun_angular_radius_rad = scalar("sun_angular_radius_rad", sun_angular_radius_rad)
         if mie_phase_function not in MIE_PHASE_FUNCTIONS:
@@ -270,6 +269,34 @@ def solar_irradiance_for(wavelengths_nm) -> np.ndarray:
         return solar_irradiance(wl)
     return np.ones_like(wl)
 
+
+
+def checked(atmosphere: Atmosphere) -> Atmosphere:
+    """The atmosphere, with runtime checks of its values inside jit (``eqx.error_if``).
+
+    Values built through ``Atmosphere(...)`` are checked at construction; these checks catch the
+    ones that arrive traced or are swapped in with ``eqx.tree_at`` (a fit stepping out of range).
+    Set ``EQX_ON_ERROR=nan`` to get NaNs instead of an error.
+    """
+    a = atmosphere
+    rules = [
+        ("aerosol_density", a.aerosol_density < 0, "aerosol_density must be >= 0"),
+        ("rayleigh_density", a.rayleigh_density < 0, "rayleigh_density must be >= 0"),
+        ("rayleigh_scattering", jnp.any(a.rayleigh_scattering < 0), "rayleigh_scattering must be >= 0 [1/m]"),
+        ("mie_scattering", jnp.any(a.mie_scattering < 0), "mie_scattering must be >= 0 [1/m]"),
+        ("mie_extinction", jnp.any(a.mie_extinction < a.mie_scattering * (1 - 1e-6)),
+         "mie_extinction must be >= mie_scattering [1/m]"),
+        ("ozone_absorption", jnp.any(a.ozone_absorption < 0), "ozone_absorption must be >= 0 [1/m]"),
+        ("mie_g", (a.mie_g <= -1) | (a.mie_g >= 1), "mie_g must be in the open interval (-1, 1)"),
+        ("rayleigh_scale_height_m", a.rayleigh_scale_height_m <= 0, "rayleigh_scale_height_m must be > 0 [m]"),
+        ("mie_scale_height_m", a.mie_scale_height_m <= 0, "mie_scale_height_m must be > 0 [m]"),
+        ("top_radius_m", a.top_radius_m <= a.bottom_radius_m, "top_radius_m must be greater than bottom_radius_m [m]"),
+        ("ground_albedo", jnp.any((a.ground_albedo < 0) | (a.ground_albedo > 1)), "ground_albedo must be in [0, 1]"),
+    ]
+    for name, bad, message in rules:
+        value = eqx.error_if(getattr(a, name), bad | jnp.any(jnp.isnan(getattr(a, name))), message)
+        a = eqx.tree_at(lambda m, name=name: getattr(m, name), a, value)
+    return a
 
 # ---------------------------------------------------------------------------------------------
 # Density profiles and extinction, shared by every table and map.

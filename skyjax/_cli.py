@@ -99,6 +99,9 @@ def _render(args) -> int:
         return 2
     wavelengths = args.wavelengths if isinstance(args.wavelengths, tuple) else _wavelengths(args.wavelengths)
     start = time.perf_counter()
+    size = f"{args.height} x {args.height}" if args.projection == "fisheye" else f"{args.width} x {args.height}"
+    print(f"skyjax render: {args.projection} {size}, {len(wavelengths)} wavelengths, "
+          f"sun at {args.sun_elevation:g} deg elevation, {args.sun_azimuth:g} deg azimuth ...", file=sys.stderr, flush=True)
     atmosphere = skyjax.Atmosphere.earth(wavelengths, aerosol_density=args.aerosol_density)
     config = skyjax.SkyConfig(shell_count=args.shells)
     sun = skyjax.sun_direction(args.sun_azimuth, args.sun_elevation)
@@ -107,6 +110,7 @@ def _render(args) -> int:
         altitude_m=args.altitude, method=args.method, sun_disk=not args.no_sun_disk, units="absolute",
     )
     spectral = np.asarray(image.radiance)
+    print(f"skyjax render: computed in {time.perf_counter() - start:.1f} s (compilation included); writing", file=sys.stderr, flush=True)
     rgb = np.asarray(skyjax.linear_srgb_from_spectrum(spectral, wavelengths))
     metadata = {
         "sun_azimuth_deg": args.sun_azimuth,

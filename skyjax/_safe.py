@@ -52,8 +52,11 @@ def loglinear_segment_integral(log_f0, log_f1, length):
     ``length * exp(max) * exprel(-|log_f1 - log_f0|)`` it never overflows, is exact for an
     exponential integrand and reduces to ``length * f0`` when ``f0 == f1``.
     """
-    upper = jnp.maximum(log_f0, log_f1)
-    return length * jnp.exp(upper) * exprel_nonpositive(-jnp.abs(log_f1 - log_f0))
+    gap = jnp.abs(log_f1 - log_f0)
+    # max(a, b) written as (a + b + |a - b|) / 2: at a tie its derivative splits 1/2 : 1/2 (as
+    # the true partial derivatives e^a / 2 do), where jnp.maximum would give all of it to one side.
+    upper = 0.5 * (log_f0 + log_f1 + gap)
+    return length * jnp.exp(upper) * exprel_nonpositive(-gap)
 
 
 @jax.custom_jvp

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._atmosphere import Atmosphere, extinction_per_species
+from ._atmosphere import Atmosphere, checked, extinction_per_species
 from ._config import SkyConfig
 from ._geometry import direction, map_azimuths, map_elevations, ray_samples
 from ._single import ScatteringMaps, single_scattering_maps, sun_visible_fraction, view_ray_columns
@@ -58,14 +58,22 @@ def _check_inputs(atmosphere, sun_direction, altitude_m, config, units):
     altitude = jnp.asarray(altitude_m, dtype=dtype)
     if altitude.shape != ():
         raise ValueError(f"altitude_m must be a scalar [m], got shape {altitude.shape}")
-    if not isinstance(altitude, jax.core.Tracer):
-        if not np.isfinite(float(altitude)) or float(altitude) < 0:
-            raise ValueError(f"altitude_m must be finite and >= 0 (above the ground) [m], got {float(altitude)}")
-    if not isinstance(sun, jax.core.Tracer):
-        norm = float(jnp.linalg.norm(sun))
+    altitude_value = concrete(altitude_m)
+    if altitude_value is not None and (not np.isfinite(altitude_value) or altitude_value < 0):
+        raise ValueError(f"altitude_m must be finite and >= 0 (above the ground) [m], got {float(altitude_value)}")
+    sun_value = concrete(sun_direction)
+    if sun_value is not None:
+        norm = float(np.linalg.norm(sun_value))
         if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
             raise ValueError(f"sun_direction must be a unit vector, got norm {norm}")
     return atmosphere, sun, altitude
+
+
+def concrete(x):
+    """``x`` as a numpy array when its value is known (not traced), else None."""
+    if isinstance(x, jax.core.Tracer):
+        return None
+    return np.asarray(x)
 
 
 def canonical_atmosphere(atmosphere: Atmosphere) -> Atmosphere:
@@ -85,6 +93,8 @@ def _to_units(radiance, atmosphere, units):
 @eqx.filter_jit
 def _sky_map(atmosphere, sun, altitude, config, units):
     TRACE_COUNTS["sky_map"] += 1
+    atmosphere = checked(atmosphere)
+    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
     dtype = atmosphere.bottom_radius_m.dtype
     elevation = jnp.asarray(map_elevations(config), dtype=dtype)
     azimuth = jnp.asarray(map_azimuths(config), dtype=dtype)
@@ -122,6 +132,8 @@ def sky_map(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig
 @eqx.filter_jit
 def _radiance(atmosphere, sun, views, altitude, config, units):
     TRACE_COUNTS["radiance"] += 1
+    atmosphere = checked(atmosphere)
+    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
     table = transmittance_table(atmosphere, config)
     shape = views.shape[:-1]
     flat = views.reshape(-1, 3)
@@ -147,8 +159,9 @@ def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: Sky
     views = jnp.asarray(view_directions, dtype=sun.dtype)
     if views.ndim < 1 or views.shape[-1] != 3:
         raise ValueError(f"view_directions must have shape [..., 3], got {views.shape}")
-    if not isinstance(views, jax.core.Tracer) and views.size:
-        norms = np.linalg.norm(np.asarray(views), axis=-1)
+    views_value = concrete(view_directions)
+    if views_value is not None and views_value.size:
+        norms = np.linalg.norm(views_value, axis=-1)
         if not np.all(np.isfinite(norms)) or np.any(norms < 1e-6):
             raise ValueError("view_directions must be finite, non-zero vectors")
     return _radiance(atmosphere, sun, views, altitude, config, units)
@@ -156,6 +169,8 @@ def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: Sky
 
 @eqx.filter_jit
 def _maps(atmosphere, sun, views, altitude, config):
+    atmosphere = checked(atmosphere)
+    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
     table = transmittance_table(atmosphere, config)
     return single_scattering_maps(atmosphere, table, sun, views, altitude, config)
 
@@ -173,6 +188,8 @@ def scattering_maps(atmosphere: Atmosphere, sun_direction, config: SkyConfig = S
 
 @eqx.filter_jit
 def _sun_transmittance(atmosphere, sun, altitude, config):
+    atmosphere = checked(atmosphere)
+    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
     samples = ray_samples(atmosphere, altitude, sun[2], config)
     _, _, column = view_ray_columns(atmosphere, samples)
     tau = column[..., -1, :] @ extinction_per_species(atmosphere)

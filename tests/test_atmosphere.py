@@ -88,3 +88,23 @@ def test_atmosphere_is_a_pytree_of_arrays(alien):
     assert len(leaves) == 17 and all(eqx.is_array(x) for x in leaves)
     changed = eqx.tree_at(lambda a: a.aerosol_density, alien, jnp.asarray(2.0))
     assert float(changed.aerosol_density) == 2.0 and changed.mie_phase_function == alien.mie_phase_function
+
+
+def test_invalid_values_are_refused_inside_jit():
+    # Values swapped in with tree_at bypass the constructor; the jitted render checks them.
+    atm = skyjax.Atmosphere.earth()
+    config = skyjax.SkyConfig(map_shape=(4, 4), shell_count=4)
+    sun = skyjax.sun_direction(0.0, 30.0)
+    for name, value in [("aerosol_density", -0.5), ("mie_g", 1.0), ("top_radius_m", 6.0e6)]:
+        bad = eqx.tree_at(lambda a: getattr(a, name), atm, jnp.asarray(value))
+        with pytest.raises(Exception, match=name):
+            skyjax.sky_map(bad, sun, config).radiance.block_until_ready()
+
+    @jax.jit
+    def zenith(density):
+        a = eqx.tree_at(lambda a: a.aerosol_density, atm, density)
+        return skyjax.radiance(a, sun, jnp.array([0.0, 0.0, 1.0]), config)
+
+    assert np.all(np.isfinite(np.asarray(zenith(1.0))))
+    with pytest.raises(Exception, match="aerosol_density"):
+        zenith(-1.0).block_until_ready()

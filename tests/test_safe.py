@@ -1,0 +1,59 @@
+"""The safe elementary functions at their singular points: finite values and derivatives."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from skyjax._safe import disk_fraction_above, exprel_nonpositive, loglinear_segment_integral, safe_divide, safe_sqrt
+
+
+def test_safe_sqrt_at_zero_and_below(x64):
+    for x in [0.0, -1e-300, -3.0]:
+        assert float(safe_sqrt(x)) == 0.0
+        assert float(jax.grad(safe_sqrt)(x)) == 0.0
+    assert float(jax.grad(safe_sqrt)(4.0)) == pytest.approx(0.25)
+
+
+def test_safe_divide_by_zero(x64):
+    assert float(safe_divide(1.0, 0.0)) == 0.0
+    gx, gy = jax.grad(safe_divide, argnums=(0, 1))(1.0, 0.0)
+    assert float(gx) == 0.0 and float(gy) == 0.0
+    assert float(safe_divide(6.0, 3.0)) == 2.0
+
+
+def test_exprel_against_expm1_and_its_derivative(x64):
+    x = -np.logspace(-12, 3, 400)
+    for dtype, tol in [(jnp.float32, 5e-7), (jnp.float64, 5e-12)]:
+        got = np.asarray(exprel_nonpositive(jnp.asarray(x, dtype=dtype)), dtype=np.float64)
+        np.testing.assert_allclose(got, np.expm1(x) / x, rtol=tol)
+    # d/dx (e^x - 1)/x = (x e^x - e^x + 1) / x^2 -> 1/2 at 0; continuous across the branch switch.
+    grad = jax.vmap(jax.grad(exprel_nonpositive))
+    xs = jnp.array([0.0, -0.0999999, -0.1, -0.1000001, -5.0])
+    expected = np.where(xs == 0, 0.5, (xs * np.exp(xs) - np.exp(xs) + 1) / np.where(xs == 0, 1, xs) ** 2)
+    np.testing.assert_allclose(grad(xs), expected, rtol=1e-6)
+
+
+def test_loglinear_segment_integral_is_exact_for_exponentials(x64):
+    # integral_0^L exp(a + (b - a) t / L) dt = L (e^b - e^a) / (b - a), also for huge |b - a|.
+    for a, b in [(0.0, -1.0), (-3.0, 2.0), (-700.0, -1.0), (-1.0, -1.0), (5.0, 5.0 + 1e-9)]:
+        length = 7.0
+        exact = length * np.exp(a) if a == b else length * np.exp(a) * np.expm1(b - a) / (b - a)
+        assert float(loglinear_segment_integral(a, b, length)) == pytest.approx(exact, rel=1e-9)
+    g = jax.grad(loglinear_segment_integral, argnums=(0, 1))(-2.0, -2.0, 1.0)
+    np.testing.assert_allclose(g, [0.5 * np.exp(-2.0)] * 2, rtol=1e-9)
+
+
+def test_disk_fraction_at_tangent_points(x64):
+    assert float(disk_fraction_above(-1.0)) == 0.0 and float(disk_fraction_above(1.0)) == 1.0
+    assert float(disk_fraction_above(0.0)) == pytest.approx(0.5)
+    for x in [-2.0, -1.0, 1.0, 3.0]:
+        assert float(jax.grad(disk_fraction_above)(x)) == 0.0
+    # Against the area of a circular segment computed by quadrature.
+    y = np.linspace(-1, 1, 200001)
+    chord = 2 * np.sqrt(1 - y**2)
+    for x in [-0.7, 0.2, 0.95]:
+        # The line lies at -x from the centre: area above it over pi.
+        area = np.trapezoid(np.where(y > -x, chord, 0), y) / np.pi
+        assert float(disk_fraction_above(x)) == pytest.approx(area, abs=1e-5)
+    assert float(jax.grad(disk_fraction_above)(0.3)) == pytest.approx(2 / np.pi * np.sqrt(1 - 0.09))
