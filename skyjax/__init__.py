@@ -13,6 +13,11 @@ is kept apart) and, by default, relative: 1/sr per unit extraterrestrial solar i
 from importlib.metadata import PackageNotFoundError, version
 
 from ._atmosphere import Atmosphere as Atmosphere
+from ._batch import (
+    render_batch as render_batch,
+    sky_map_batch as sky_map_batch,
+    stack_atmospheres as stack_atmospheres,
+)
 from ._colour import (
     linear_srgb_from_spectrum as linear_srgb_from_spectrum,
     linear_srgb_from_xyz as linear_srgb_from_xyz,

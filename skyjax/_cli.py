@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
 import time
+
+import numpy as np
 
 RENDER_HELP = """Render a clear sky and write it as OpenEXR (linear, absolute units) and PNG.
 
@@ -57,6 +60,62 @@ def _wavelengths(text):
     return values
 
 
+def _sun_range(name, low, high):
+    """``VALUE`` or ``START:STOP:COUNT`` (COUNT values from START to STOP inclusive) [deg]."""
+    single = _range_type(name, low, high)
+
+    def parse(text):
+        parts = text.split(":")
+        if len(parts) == 1:
+            return (single(parts[0]),)
+        if len(parts) == 3:
+            start, stop = single(parts[0]), single(parts[1])
+            try:
+                count = int(parts[2])
+            except ValueError:
+                count = 0
+            if not 1 <= count <= 100000:
+                raise argparse.ArgumentTypeError(f"{name} START:STOP:COUNT needs COUNT in [1, 100000], got {text!r}")
+            return tuple(float(v) for v in np.linspace(start, stop, count))
+        raise argparse.ArgumentTypeError(f"{name} must be VALUE or START:STOP:COUNT in [{low}, {high}] deg, got {text!r}")
+
+    return parse
+
+
+def _map_size(text):
+    try:
+        rows, cols = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        rows = cols = 0
+    if not (2 <= rows <= 4096 and 1 <= cols <= 8192):
+        raise argparse.ArgumentTypeError(f"--map-size must be ROWSxCOLS with ROWS in [2, 4096] and COLS in [1, 8192], got {text!r}")
+    return rows, cols
+
+
+def _add_sky_options(p, method_default):
+    p.add_argument("--altitude", type=_range_type("--altitude", 0.0, 1.0e8), default=10.0,
+                   help="viewer altitude above the ground [m], in [0, 1e8]")
+    p.add_argument("--aerosol-density", type=_range_type("--aerosol-density", 0.0, 1000.0), default=1.0,
+                   help="aerosol density multiplier (1 = default Earth aerosol), in [0, 1000]")
+    p.add_argument("--projection", choices=("equirectangular", "fisheye"), default="equirectangular",
+                   help="image projection")
+    p.add_argument("--width", type=_range_type("--width", 1, 16384, int), default=512,
+                   help="image width [pixels] (equirectangular), in [1, 16384]")
+    p.add_argument("--height", type=_range_type("--height", 1, 8192, int), default=256,
+                   help="image height [pixels] (fisheye images are height x height), in [1, 8192]")
+    p.add_argument("--wavelengths", type=_wavelengths, default="rgb",
+                   help="'rgb' (680, 550, 440 nm), 'spectral:N' (N samples in 380-780 nm) or a comma list [nm]")
+    p.add_argument("--shells", type=_range_type("--shells", 2, 10000, int), default=40,
+                   help="number of sampling shells, in [2, 10000]")
+    p.add_argument("--method", choices=("pixel", "map"), default=method_default,
+                   help="'pixel': one ray per pixel; 'map': interpolate the sky map (--map-size)")
+    p.add_argument("--map-size", type=_map_size, default=(64, 128),
+                   help="sky map rows x columns for --method map (rows spread over the image's elevations)")
+    p.add_argument("--no-sun-disk", action="store_true", help="do not draw the sun's disk")
+    p.add_argument("--exposure", type=_range_type("--exposure", 0.0, 1.0e12, low_open=True), default=None,
+                   help="PNG exposure multiplier on linear sRGB (default: automatic)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="skyjax", description="Physically based clear skies (JAX).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -66,32 +125,31 @@ def build_parser() -> argparse.ArgumentParser:
                         help="sun elevation above the horizon [deg], in [-90, 90]")
     render.add_argument("--sun-azimuth", type=_range_type("--sun-azimuth", -360.0, 360.0), default=180.0,
                         help="sun azimuth, clockwise from north [deg], in [-360, 360]")
-    render.add_argument("--altitude", type=_range_type("--altitude", 0.0, 1.0e8), default=10.0,
-                        help="viewer altitude above the ground [m], in [0, 1e8]")
-    render.add_argument("--aerosol-density", type=_range_type("--aerosol-density", 0.0, 1000.0), default=1.0,
-                        help="aerosol density multiplier (1 = default Earth aerosol), in [0, 1000]")
-    render.add_argument("--projection", choices=("equirectangular", "fisheye"), default="equirectangular",
-                        help="image projection")
-    render.add_argument("--width", type=_range_type("--width", 1, 16384, int), default=512,
-                        help="image width [pixels] (equirectangular), in [1, 16384]")
-    render.add_argument("--height", type=_range_type("--height", 1, 8192, int), default=256,
-                        help="image height [pixels] (fisheye images are height x height), in [1, 8192]")
-    render.add_argument("--wavelengths", type=_wavelengths, default="rgb",
-                        help="'rgb' (680, 550, 440 nm), 'spectral:N' (N samples in 380-780 nm) or a comma list [nm]")
-    render.add_argument("--shells", type=_range_type("--shells", 2, 10000, int), default=40,
-                        help="number of sampling shells, in [2, 10000]")
-    render.add_argument("--method", choices=("pixel", "map"), default="pixel",
-                        help="'pixel': one ray per pixel; 'map': interpolate the 32 x 60 sky map")
-    render.add_argument("--no-sun-disk", action="store_true", help="do not draw the sun's disk")
-    render.add_argument("--exposure", type=_range_type("--exposure", 0.0, 1.0e12, low_open=True), default=None,
-                        help="PNG exposure multiplier on linear sRGB (default: automatic)")
+    _add_sky_options(render, "pixel")
     render.add_argument("--output", "-o", default="sky.exr", help="output EXR path; the PNG is written beside it")
+
+    batch = sub.add_parser("batch", help="render many skies over sun angles into a folder", description=BATCH_HELP,
+                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    batch.add_argument("--sun-elevation", type=_sun_range("--sun-elevation", -90.0, 90.0), default="0:60:7",
+                       help="sun elevations [deg]: VALUE or START:STOP:COUNT, in [-90, 90]")
+    batch.add_argument("--sun-azimuth", type=_sun_range("--sun-azimuth", -360.0, 360.0), default="180",
+                       help="sun azimuths [deg]: VALUE or START:STOP:COUNT (every elevation with every azimuth)")
+    _add_sky_options(batch, "map")
+    batch.add_argument("--batch-size", type=_range_type("--batch-size", 1, 4096, int), default=8,
+                       help="skies computed together per device, in [1, 4096]")
+    batch.add_argument("--contact-sheet", action="store_true", help="also write contact_sheet.png (common exposure)")
+    batch.add_argument("--output", "-o", default="skies", help="output folder (created; a rerun resumes)")
     return parser
 
 
-def _render(args) -> int:
-    import numpy as np
+def _sky_config(args, projection_low_deg) -> "skyjax.SkyConfig":
+    import skyjax
 
+    return skyjax.SkyConfig(shell_count=args.shells, map_shape=args.map_size,
+                            elevation_range_deg=(projection_low_deg, 90.0))
+
+
+def _render(args) -> int:
     import skyjax
 
     if not args.output.lower().endswith(".exr"):
@@ -103,7 +161,7 @@ def _render(args) -> int:
     print(f"skyjax render: {args.projection} {size}, {len(wavelengths)} wavelengths, "
           f"sun at {args.sun_elevation:g} deg elevation, {args.sun_azimuth:g} deg azimuth ...", file=sys.stderr, flush=True)
     atmosphere = skyjax.Atmosphere.earth(wavelengths, aerosol_density=args.aerosol_density)
-    config = skyjax.SkyConfig(shell_count=args.shells)
+    config = _sky_config(args, -90.0 if args.projection == "equirectangular" else 0.0)
     sun = skyjax.sun_direction(args.sun_azimuth, args.sun_elevation)
     image = skyjax.render_image(
         atmosphere, sun, config, projection=args.projection, width=args.width, height=args.height,
@@ -124,14 +182,121 @@ def _render(args) -> int:
     }
     skyjax.write_exr(args.output, rgb, spectral=spectral, wavelengths_nm=wavelengths, metadata=metadata)
     png = os.path.splitext(args.output)[0] + ".png"
-    mask = np.asarray(image.mask)
-    # Auto exposure ignores the sun's disk (pixels brighter than 100 x the median sky).
-    sky_only = mask & (np.asarray(skyjax.luminance(spectral, wavelengths)) < 100 * np.median(
-        np.asarray(skyjax.luminance(spectral, wavelengths))[mask]))
-    skyjax.write_png(png, skyjax.tonemap(rgb, exposure=args.exposure, mask=sky_only))
+    skyjax.write_png(png, skyjax.tonemap(rgb, exposure=args.exposure, mask=np.asarray(image.mask)))
     elapsed = time.perf_counter() - start
     print(f"wrote {args.output} and {png} ({rgb.shape[1]} x {rgb.shape[0]}, {len(wavelengths)} wavelengths, {elapsed:.1f} s)")
     return 0
+
+
+BATCH_HELP = """Render many skies over a grid of sun elevations x azimuths into a folder: one EXR per
+sky (as 'skyjax render' writes them), a manifest.json of what was made with which parameters and,
+on request, a PNG contact sheet. Every file is written atomically; a rerun with the same settings
+skips the skies already written, so an interrupted batch resumes where it stopped."""
+
+
+def _progress(done, total, start, width=30):
+    rate = done / max(time.perf_counter() - start, 1e-9)
+    filled = int(width * done / total) if total else width
+    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} skies, {rate:.2f} skies/s")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def _write_json_atomic(path, payload):
+    from ._io import atomic_path
+
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as f:
+            json.dump(payload, f, indent=1)
+
+
+def _batch(args) -> int:
+    import jax.numpy as jnp
+
+    import skyjax
+
+    wavelengths = args.wavelengths if isinstance(args.wavelengths, tuple) else _wavelengths(args.wavelengths)
+    elevations = args.sun_elevation if isinstance(args.sun_elevation, tuple) else _sun_range("--sun-elevation", -90, 90)(args.sun_elevation)
+    azimuths = args.sun_azimuth if isinstance(args.sun_azimuth, tuple) else _sun_range("--sun-azimuth", -360, 360)(args.sun_azimuth)
+    atmosphere = skyjax.Atmosphere.earth(wavelengths, aerosol_density=args.aerosol_density)
+    config = _sky_config(args, -90.0 if args.projection == "equirectangular" else 0.0)
+    settings = {
+        "viewer_altitude_m": args.altitude, "aerosol_density": args.aerosol_density, "projection": args.projection,
+        "width": args.width, "height": args.height, "wavelengths_nm": list(wavelengths), "method": args.method,
+        "sun_disk": not args.no_sun_disk, "config": config.to_dict(), "atmosphere": atmosphere.to_dict(),
+    }
+    settings = json.loads(json.dumps(settings))
+    skies = [{"index": i, "file": f"sky_{i:05d}.exr", "sun_elevation_deg": el, "sun_azimuth_deg": az}
+             for i, (el, az) in enumerate((el, az) for el in elevations for az in azimuths)]
+    os.makedirs(args.output, exist_ok=True)
+    manifest_path = os.path.join(args.output, "manifest.json")
+    done = set()
+    if os.path.exists(manifest_path):
+        try:
+            with open(manifest_path) as f:
+                old = json.load(f)
+        except (OSError, ValueError) as error:
+            print(f"skyjax batch: error: cannot read {manifest_path}: {error}", file=sys.stderr)
+            return 2
+        if old.get("settings") != settings or [
+            {k: s[k] for k in ("index", "file", "sun_elevation_deg", "sun_azimuth_deg")} for s in old.get("skies", [])
+        ] != skies:
+            print(f"skyjax batch: error: --output {args.output!r} holds a batch made with other settings; "
+                  "choose another folder", file=sys.stderr)
+            return 2
+        done = {s["index"] for s in old["skies"] if s.get("done") and os.path.isfile(os.path.join(args.output, s["file"]))}
+    manifest = {"skyjax_version": skyjax.__version__, "settings": settings,
+                "skies": [{**s, "done": s["index"] in done} for s in skies]}
+    _write_json_atomic(manifest_path, manifest)
+    todo = [s for s in skies if s["index"] not in done]
+    print(f"skyjax batch: {len(skies)} skies ({len(done)} already written) -> {args.output}", file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    chunk = args.batch_size * max(1, len(__import__("jax").devices()))
+    finished = len(done)
+    _progress(finished, len(skies), start)
+    for offset in range(0, len(todo), chunk):
+        part = todo[offset:offset + chunk]
+        suns = jnp.stack([skyjax.sun_direction(s["sun_azimuth_deg"], s["sun_elevation_deg"]) for s in part])
+        images = skyjax.render_batch(atmosphere, suns, config, projection=args.projection, width=args.width,
+                                     height=args.height, altitude_m=args.altitude, method=args.method,
+                                     sun_disk=not args.no_sun_disk, units="absolute", batch_size=args.batch_size)
+        spectral = np.asarray(images.radiance)
+        rgb = np.asarray(skyjax.linear_srgb_from_spectrum(spectral, wavelengths))
+        for s, sky_rgb, sky_spectral in zip(part, rgb, spectral):
+            metadata = {"sun_azimuth_deg": s["sun_azimuth_deg"], "sun_elevation_deg": s["sun_elevation_deg"],
+                        **{k: settings[k] for k in ("viewer_altitude_m", "projection", "atmosphere", "config")},
+                        "units": "W m^-2 sr^-1 nm^-1 (spectral); linear sRGB = CIE 1931 integral of the spectrum",
+                        "skyjax_version": skyjax.__version__}
+            skyjax.write_exr(os.path.join(args.output, s["file"]), sky_rgb, spectral=sky_spectral,
+                             wavelengths_nm=wavelengths, metadata=metadata)
+            manifest["skies"][s["index"]]["done"] = True
+            finished += 1
+        _write_json_atomic(manifest_path, manifest)
+        _progress(finished, len(skies), start)
+    if args.contact_sheet:
+        _contact_sheet(args.output, manifest, args.exposure)
+    print(f"wrote {len(todo)} skies to {args.output} ({time.perf_counter() - start:.1f} s)")
+    return 0
+
+
+def _contact_sheet(folder, manifest, exposure):
+    """A grid of the batch's previews with one exposure for all, so brightness compares."""
+    import skyjax
+
+    images = [skyjax.read_exr(os.path.join(folder, s["file"]))[0]["RGB"] for s in manifest["skies"]]
+    count = len(images)
+    cols = math.ceil(math.sqrt(count))
+    rows = math.ceil(count / cols)
+    h, w, _ = images[0].shape
+    step = max(1, math.ceil(max(h, w) / 256))  # thumbnails at most 256 pixels wide
+    thumbs = [img[::step, ::step] for img in images]
+    th, tw, _ = thumbs[0].shape
+    sheet = np.zeros((rows * (th + 2), cols * (tw + 2), 3), dtype=np.float32)
+    for i, t in enumerate(thumbs):
+        r, c = divmod(i, cols)
+        sheet[r * (th + 2):r * (th + 2) + th, c * (tw + 2):c * (tw + 2) + tw] = t
+    skyjax.write_png(os.path.join(folder, "contact_sheet.png"), skyjax.tonemap(sheet, exposure=exposure))
 
 
 def main(argv=None) -> int:
@@ -142,6 +307,8 @@ def main(argv=None) -> int:
         return 2
     if args.command == "render":
         return _render(args)
+    if args.command == "batch":
+        return _batch(args)
     return 2
 
 

@@ -79,9 +79,14 @@ def sun_disk_radiance(atmosphere: Atmosphere, sun_direction, directions, config:
     is smaller than an image's pixels to that radius, keeping its irradiance (the radiance falls
     as ``(a / a_min)^2``), so the sun never falls between pixel centres.
     """
-    a = jnp.maximum(atmosphere.sun_angular_radius_rad, min_angular_radius_rad)
     transmitted = sun_transmittance(atmosphere, sun_direction, config, altitude_m=altitude_m)
-    cos_angle = jnp.asarray(directions) @ jnp.asarray(sun_direction, dtype=transmitted.dtype)
+    return sun_disk_radiance_with_transmittance(atmosphere, sun_direction, directions, transmitted, min_angular_radius_rad)
+
+
+def sun_disk_radiance_with_transmittance(atmosphere, sun_direction, directions, transmitted, min_angular_radius_rad=0.0):
+    """:func:`sun_disk_radiance` for a known direct-beam transmittance ``[L]`` (pure)."""
+    a = jnp.maximum(atmosphere.sun_angular_radius_rad, min_angular_radius_rad)
+    cos_angle = jnp.asarray(directions, dtype=transmitted.dtype) @ jnp.asarray(sun_direction, dtype=transmitted.dtype)
     inside = cos_angle >= jnp.cos(a)
     return jnp.where(inside[..., None], transmitted / (jnp.pi * a * a), 0.0)
 

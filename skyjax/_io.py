@@ -118,8 +118,9 @@ def read_exr(path):
 def tonemap(linear_rgb, *, exposure: float | None = None, mask=None) -> np.ndarray:
     """8-bit sRGB from linear colour ``[rows, cols, 3]``.
 
-    Exposure: ``exposure`` multiplies the colour; by default it maps the median of the
-    (masked) luminance to 0.4. Then the Reinhard curve ``x / (1 + x)`` per channel, scaled so 1
+    Exposure: ``exposure`` multiplies the colour; by default it maps the median luminance of the
+    (masked) sky to 0.4, leaving out pixels darker than 1e-3 of the 99th percentile and the
+    brightest 0.1 % (the sun's disk). Then the Reinhard curve ``x / (1 + x)`` per channel, scaled so 1
     maps to 1 at 4 x the white level, and the sRGB transfer function.
     """
     rgb = np.nan_to_num(np.asarray(linear_rgb, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
@@ -127,6 +128,11 @@ def tonemap(linear_rgb, *, exposure: float | None = None, mask=None) -> np.ndarr
     if exposure is None:
         lum = rgb @ np.array([0.2126, 0.7152, 0.0722])
         values = lum[np.asarray(mask, dtype=bool)] if mask is not None else lum.ravel()
+        if values.size:
+            # The sky's median: pixels darker than 1e-3 of the 99th percentile (a black ground)
+            # and the sun's disk (beyond the 99.9th percentile) do not set the exposure.
+            bright = np.percentile(values, 99)
+            values = values[(values > 1e-3 * bright) & (values <= np.percentile(values, 99.9))]
         level = np.median(values) if values.size else 0.0
         exposure = 0.4 / level if level > 0 else 1.0
     x = rgb * exposure

@@ -86,7 +86,7 @@ def canonical_atmosphere(atmosphere: Atmosphere) -> Atmosphere:
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), atmosphere)
 
 
-def _to_units(radiance, atmosphere, units):
+def to_units(radiance, atmosphere, units):
     return radiance * atmosphere.solar_irradiance if units == "absolute" else radiance
 
 
@@ -95,14 +95,11 @@ def _sky_map(atmosphere, sun, altitude, config, units):
     TRACE_COUNTS["sky_map"] += 1
     atmosphere = checked(atmosphere)
     altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
-    dtype = atmosphere.bottom_radius_m.dtype
-    elevation = jnp.asarray(map_elevations(config), dtype=dtype)
-    azimuth = jnp.asarray(map_azimuths(config), dtype=dtype)
-    views = direction(azimuth[None, :], elevation[:, None])  # [H, W, 3]
+    elevation, azimuth, views = map_directions(config, atmosphere.bottom_radius_m.dtype)
     table = transmittance_table(atmosphere, config)
     maps = single_scattering_maps(atmosphere, table, sun, views, altitude, config)
     return SkyMap(
-        radiance=_to_units(maps.radiance, atmosphere, units),
+        radiance=to_units(maps.radiance, atmosphere, units),
         elevation=elevation,
         azimuth=azimuth,
         wavelengths_nm=atmosphere.wavelengths_nm,
@@ -129,12 +126,9 @@ def sky_map(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig
     return _sky_map(atmosphere, sun, altitude, config, units)
 
 
-@eqx.filter_jit
-def _radiance(atmosphere, sun, views, altitude, config, units):
-    TRACE_COUNTS["radiance"] += 1
-    atmosphere = checked(atmosphere)
-    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
-    table = transmittance_table(atmosphere, config)
+def radiance_for_views(atmosphere, table, sun, views, altitude, config):
+    """Relative radiance ``[..., L]`` for view directions ``[..., 3]`` with a given table, in chunks
+    of ``config.ray_batch_size`` rays (pure; used by the single and the batched entry points)."""
     shape = views.shape[:-1]
     flat = views.reshape(-1, 3)
     flat = flat / jnp.linalg.norm(flat, axis=-1, keepdims=True)
@@ -146,7 +140,23 @@ def _radiance(atmosphere, sun, views, altitude, config, units):
         out = jax.vmap(one)(flat)
     else:
         out = jax.lax.map(one, flat, batch_size=config.ray_batch_size)
-    return _to_units(out.reshape(*shape, -1), atmosphere, units)
+    return out.reshape(*shape, -1)
+
+
+def map_directions(config: SkyConfig, dtype):
+    """The sky map's grids (elevation ``[H]``, azimuth ``[W]``) and view directions ``[H, W, 3]``."""
+    elevation = jnp.asarray(map_elevations(config), dtype=dtype)
+    azimuth = jnp.asarray(map_azimuths(config), dtype=dtype)
+    return elevation, azimuth, direction(azimuth[None, :], elevation[:, None])
+
+
+@eqx.filter_jit
+def _radiance(atmosphere, sun, views, altitude, config, units):
+    TRACE_COUNTS["radiance"] += 1
+    atmosphere = checked(atmosphere)
+    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
+    table = transmittance_table(atmosphere, config)
+    return to_units(radiance_for_views(atmosphere, table, sun, views, altitude, config), atmosphere, units)
 
 
 def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: SkyConfig = SkyConfig(), *, altitude_m=10.0, units="relative"):
@@ -180,9 +190,7 @@ def scattering_maps(atmosphere: Atmosphere, sun_direction, config: SkyConfig = S
     grid of ``config`` or for ``view_directions [..., 3]``; see :class:`ScatteringMaps`."""
     atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
     if view_directions is None:
-        elevation = jnp.asarray(map_elevations(config), dtype=sun.dtype)
-        azimuth = jnp.asarray(map_azimuths(config), dtype=sun.dtype)
-        view_directions = direction(azimuth[None, :], elevation[:, None])
+        view_directions = map_directions(config, sun.dtype)[2]
     return _maps(atmosphere, sun, jnp.asarray(view_directions, dtype=sun.dtype), altitude, config)
 
 
@@ -190,6 +198,11 @@ def scattering_maps(atmosphere: Atmosphere, sun_direction, config: SkyConfig = S
 def _sun_transmittance(atmosphere, sun, altitude, config):
     atmosphere = checked(atmosphere)
     altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
+    return sun_transmittance_pure(atmosphere, sun, altitude, config)
+
+
+def sun_transmittance_pure(atmosphere, sun, altitude, config):
+    """Direct-beam transmittance ``[L]`` (pure; see :func:`sun_transmittance`)."""
     samples = ray_samples(atmosphere, altitude, sun[2], config)
     _, _, column = view_ray_columns(atmosphere, samples)
     tau = column[..., -1, :] @ extinction_per_species(atmosphere)

@@ -1,0 +1,260 @@
+"""Many skies at once: batches over sun directions (and, optionally, over atmospheres).
+
+The batch is split evenly over the devices (``jax.shard_map`` over a one-axis mesh of
+``jax.devices()``), and on each device processed ``batch_size`` skies at a time
+(``jax.lax.map`` with ``batch_size``: a vmap over each chunk, a loop over chunks), so memory stays
+bounded whatever the count. With one shared atmosphere the transmittance table is computed once
+and reused for every sky.
+
+Several hosts: call ``jax.distributed.initialize(...)`` in every process first; ``jax.devices()``
+then lists every host's devices, the mesh spans them all and each process passes the same full
+list of sun directions. (Tested here on one host with several simulated CPU devices only.)
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, PartitionSpec
+
+from ._atmosphere import Atmosphere, checked
+from ._config import SkyConfig
+from ._image import PROJECTIONS, SkyImage, projection_directions, sun_disk_radiance_with_transmittance
+from ._sky import (
+    TRACE_COUNTS,
+    SkyMap,
+    canonical_atmosphere,
+    concrete,
+    map_directions,
+    radiance_for_views,
+    sample_sky_map,
+    sun_transmittance_pure,
+    to_units,
+    UNITS,
+)
+from ._single import single_scattering_maps
+from ._transmittance import transmittance_table
+
+
+def stack_atmospheres(atmospheres) -> Atmosphere:
+    """Stack atmospheres of equal wavelength count (and phase function) along a leading axis."""
+    atmospheres = list(atmospheres)
+    if not atmospheres:
+        raise ValueError("atmospheres must hold at least one Atmosphere")
+    names = {a.mie_phase_function for a in atmospheres}
+    if len(names) != 1:
+        raise ValueError(f"stacked atmospheres must share mie_phase_function, got {sorted(names)}")
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *atmospheres)
+
+
+def _is_stacked(atmosphere: Atmosphere) -> bool:
+    return atmosphere.wavelengths_nm.ndim == 2
+
+
+def _prepare(atmosphere, sun_directions, altitude_m, config, units):
+    if not isinstance(atmosphere, Atmosphere):
+        raise TypeError(f"atmosphere must be a skyjax.Atmosphere, got {type(atmosphere).__name__}")
+    if not isinstance(config, SkyConfig):
+        raise TypeError(f"config must be a skyjax.SkyConfig, got {type(config).__name__}")
+    if units not in UNITS:
+        raise ValueError(f"units must be one of {UNITS}, got {units!r}")
+    atmosphere = canonical_atmosphere(atmosphere)
+    dtype = atmosphere.bottom_radius_m.dtype
+    suns = jnp.asarray(sun_directions, dtype=dtype)
+    if suns.ndim != 2 or suns.shape[1] != 3 or suns.shape[0] == 0:
+        raise ValueError(f"sun_directions must have shape [count >= 1, 3], got {suns.shape}")
+    value = concrete(sun_directions)
+    if value is not None:
+        norms = np.linalg.norm(value, axis=-1)
+        if not np.all(np.isfinite(norms)) or np.any(np.abs(norms - 1) > 1e-3):
+            raise ValueError("sun_directions must be unit vectors")
+    if _is_stacked(atmosphere) and atmosphere.wavelengths_nm.shape[0] != suns.shape[0]:
+        raise ValueError(
+            f"a stacked atmosphere must have one entry per sun direction: {atmosphere.wavelengths_nm.shape[0]} "
+            f"atmospheres for {suns.shape[0]} sun directions"
+        )
+    altitude = jnp.asarray(altitude_m, dtype=dtype)
+    altitude_value = concrete(altitude_m)
+    if altitude.shape != () or (altitude_value is not None and (not np.isfinite(altitude_value) or altitude_value < 0)):
+        raise ValueError(f"altitude_m must be a finite scalar >= 0 [m], got {altitude_m!r}")
+    return atmosphere, suns, altitude
+
+
+def _pad(tree, total):
+    """Pad every leaf's leading axis to ``total`` by repeating its last entry (valid values)."""
+
+    def pad(x):
+        missing = total - x.shape[0]
+        if missing == 0:
+            return x
+        return jnp.concatenate([x, jnp.repeat(x[-1:], missing, axis=0)], axis=0)
+
+    return jax.tree_util.tree_map(pad, tree)
+
+
+@functools.lru_cache(maxsize=64)
+def _batched_program(per_sky, config: SkyConfig, batch_size: int, devices: tuple):
+    """A jitted, sharded, chunked program: ``(shared, per_sky_inputs) -> stacked outputs``.
+
+    ``shared = (altitude, atmosphere or None)``; with a shared atmosphere its checks and its
+    transmittance table are computed once, inside the program, before the batch is split.
+    """
+    mesh = Mesh(np.array(devices), ("sky",))
+
+    def shard(shared, inputs):
+        return jax.lax.map(lambda x: per_sky(shared, x), inputs, batch_size=batch_size)
+
+    program = jax.shard_map(shard, mesh=mesh, in_specs=(PartitionSpec(), PartitionSpec("sky")),
+                            out_specs=PartitionSpec("sky"), check_vma=False)
+
+    @jax.jit
+    def run(shared, inputs):
+        TRACE_COUNTS["batch"] += 1
+        altitude, atmosphere = shared
+        altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
+        if atmosphere is None:
+            return program((altitude, None, None), inputs)
+        atmosphere = checked(atmosphere)
+        return program((altitude, atmosphere, transmittance_table(atmosphere, config)), inputs)
+
+    return run
+
+
+def _run(per_sky, config, shared, inputs, count, batch_size, devices):
+    if not isinstance(batch_size, int) or batch_size < 1:
+        raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+    devices = tuple(jax.devices() if devices is None else devices)
+    per_device = math.ceil(count / len(devices))
+    inputs = _pad(inputs, per_device * len(devices))
+    run = _batched_program(per_sky, config, min(batch_size, per_device), devices)
+    out = run(shared, inputs)
+    return jax.tree_util.tree_map(lambda x: x[:count], out)
+
+
+# Per-sky bodies. Module-level functions (not closures), so that the compiled program is cached.
+
+
+def _map_body(config, units):
+    return _MAP_BODIES.setdefault((config, units), _make_map_body(config, units))
+
+
+def _make_map_body(config, units):
+    def body(shared, inputs):
+        altitude, shared_atmosphere, shared_table = shared
+        sun, stacked_atmosphere = inputs
+        atmosphere = shared_atmosphere if stacked_atmosphere is None else checked(stacked_atmosphere)
+        table = shared_table if stacked_atmosphere is None else transmittance_table(atmosphere, config)
+        views = map_directions(config, atmosphere.bottom_radius_m.dtype)[2]
+        maps = single_scattering_maps(atmosphere, table, sun, views, altitude, config)
+        return to_units(maps.radiance, atmosphere, units)
+
+    return body
+
+
+_MAP_BODIES: dict = {}
+_IMAGE_BODIES: dict = {}
+
+
+def _shared_and_inputs(atmosphere, suns, altitude):
+    if _is_stacked(atmosphere):
+        return (altitude, None), (suns, atmosphere)
+    return (altitude, atmosphere), (suns, None)
+
+
+def sky_map_batch(
+    atmosphere: Atmosphere,
+    sun_directions,
+    config: SkyConfig = SkyConfig(),
+    *,
+    altitude_m=10.0,
+    units: str = "relative",
+    batch_size: int = 8,
+    devices=None,
+) -> SkyMap:
+    """Sky maps for many sun directions ``[B, 3]``: a :class:`SkyMap` with radiance ``[B, H, W, L]``.
+
+    Args:
+        atmosphere: one atmosphere for every sky, or ``B`` stacked with :func:`stack_atmospheres`.
+        sun_directions: ENU unit vectors toward the sun ``[B, 3]``.
+        config, altitude_m, units: as in :func:`skyjax.sky_map`.
+        batch_size: skies computed together on a device (memory grows with it).
+        devices: devices to shard the batch over (default: all of ``jax.devices()``).
+
+    Equal, to float rounding, to a Python loop of :func:`skyjax.sky_map`.
+    """
+    atmosphere, suns, altitude = _prepare(atmosphere, sun_directions, altitude_m, config, units)
+    shared, inputs = _shared_and_inputs(atmosphere, suns, altitude)
+    radiance = _run(_map_body(config, units), config, shared, inputs, suns.shape[0], batch_size, devices)
+    elevation, azimuth, _ = map_directions(config, suns.dtype)
+    wavelengths = atmosphere.wavelengths_nm
+    return SkyMap(radiance=radiance, elevation=elevation, azimuth=azimuth, wavelengths_nm=wavelengths,
+                  sun_direction=suns, units=units)
+
+
+def _image_body(config, units, projection, width, height, method, sun_disk):
+    key = (config, units, projection, width, height, method, sun_disk)
+    if key not in _IMAGE_BODIES:
+        _IMAGE_BODIES[key] = _make_image_body(*key)
+    return _IMAGE_BODIES[key]
+
+
+def _make_image_body(config, units, projection, width, height, method, sun_disk):
+    def body(shared, inputs):
+        altitude, shared_atmosphere, shared_table = shared
+        sun, stacked_atmosphere = inputs
+        atmosphere = shared_atmosphere if stacked_atmosphere is None else checked(stacked_atmosphere)
+        table = shared_table if stacked_atmosphere is None else transmittance_table(atmosphere, config)
+        dtype = atmosphere.bottom_radius_m.dtype
+        dirs, mask = projection_directions(projection, width, height)
+        dirs = dirs.astype(dtype)
+        if method == "pixel":
+            rad = radiance_for_views(atmosphere, table, sun, dirs, altitude, config)
+        else:
+            elevation, azimuth, views = map_directions(config, dtype)
+            sky = SkyMap(radiance=single_scattering_maps(atmosphere, table, sun, views, altitude, config).radiance,
+                         elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun)
+            rad = sample_sky_map(sky, dirs)
+        if sun_disk:
+            transmitted = sun_transmittance_pure(atmosphere, sun, altitude, config)
+            rad = rad + sun_disk_radiance_with_transmittance(atmosphere, sun, dirs, transmitted, 0.75 * np.pi / height)
+        rad = to_units(rad, atmosphere, units)
+        return jnp.where(mask[..., None], rad, 0.0)
+
+    return body
+
+
+def render_batch(
+    atmosphere: Atmosphere,
+    sun_directions,
+    config: SkyConfig = SkyConfig(),
+    *,
+    projection: str = "equirectangular",
+    width: int = 512,
+    height: int = 256,
+    altitude_m=10.0,
+    method: str = "map",
+    sun_disk: bool = False,
+    units: str = "relative",
+    batch_size: int = 4,
+    devices=None,
+) -> SkyImage:
+    """Images for many sun directions ``[B, 3]``: a :class:`SkyImage` with radiance ``[B, rows, cols, L]``.
+
+    Same projections and methods as :func:`skyjax.render_image`; ``method="map"`` (the default
+    here) interpolates each sky's map, ``"pixel"`` traces every pixel.
+    """
+    if projection not in PROJECTIONS:
+        raise ValueError(f"projection must be one of {PROJECTIONS}, got {projection!r}")
+    if method not in ("pixel", "map"):
+        raise ValueError(f"method must be 'pixel' or 'map', got {method!r}")
+    atmosphere, suns, altitude = _prepare(atmosphere, sun_directions, altitude_m, config, units)
+    shared, inputs = _shared_and_inputs(atmosphere, suns, altitude)
+    body = _image_body(config, units, projection, int(width), int(height), method, bool(sun_disk))
+    radiance = _run(body, config, shared, inputs, suns.shape[0], batch_size, devices)
+    dirs, mask = projection_directions(projection, width, height)
+    return SkyImage(radiance=radiance, directions=dirs, mask=mask, wavelengths_nm=atmosphere.wavelengths_nm, units=units)
