@@ -31,6 +31,7 @@ from ._sky import (
     canonical_atmosphere,
     concrete,
     map_directions,
+    precompute_tables,
     radiance_for_views,
     sample_sky_map,
     sun_transmittance_pure,
@@ -38,7 +39,6 @@ from ._sky import (
     UNITS,
 )
 from ._single import single_scattering_maps
-from ._transmittance import transmittance_table
 
 
 def stack_atmospheres(atmospheres) -> Atmosphere:
@@ -120,7 +120,7 @@ def _batched_program(per_sky, config: SkyConfig, batch_size: int, devices: tuple
         if atmosphere is None:
             return program((altitude, None, None), inputs)
         atmosphere = checked(atmosphere)
-        return program((altitude, atmosphere, transmittance_table(atmosphere, config)), inputs)
+        return program((altitude, atmosphere, precompute_tables(atmosphere, config)), inputs)
 
     return run
 
@@ -148,9 +148,9 @@ def _make_map_body(config, units):
         altitude, shared_atmosphere, shared_table = shared
         sun, stacked_atmosphere = inputs
         atmosphere = shared_atmosphere if stacked_atmosphere is None else checked(stacked_atmosphere)
-        table = shared_table if stacked_atmosphere is None else transmittance_table(atmosphere, config)
+        table, multiple = shared_table if stacked_atmosphere is None else precompute_tables(atmosphere, config)
         views = map_directions(config, atmosphere.bottom_radius_m.dtype)[2]
-        maps = single_scattering_maps(atmosphere, table, sun, views, altitude, config)
+        maps = single_scattering_maps(atmosphere, table, sun, views, altitude, config, multiple)
         return to_units(maps.radiance, atmosphere, units)
 
     return body
@@ -208,15 +208,15 @@ def _make_image_body(config, units, projection, width, height, method, sun_disk)
         altitude, shared_atmosphere, shared_table = shared
         sun, stacked_atmosphere = inputs
         atmosphere = shared_atmosphere if stacked_atmosphere is None else checked(stacked_atmosphere)
-        table = shared_table if stacked_atmosphere is None else transmittance_table(atmosphere, config)
+        table, multiple = shared_table if stacked_atmosphere is None else precompute_tables(atmosphere, config)
         dtype = atmosphere.bottom_radius_m.dtype
         dirs, mask = projection_directions(projection, width, height)
         dirs = dirs.astype(dtype)
         if method == "pixel":
-            rad = radiance_for_views(atmosphere, table, sun, dirs, altitude, config)
+            rad = radiance_for_views(atmosphere, table, sun, dirs, altitude, config, multiple)
         else:
             elevation, azimuth, views = map_directions(config, dtype)
-            sky = SkyMap(radiance=single_scattering_maps(atmosphere, table, sun, views, altitude, config).radiance,
+            sky = SkyMap(radiance=single_scattering_maps(atmosphere, table, sun, views, altitude, config, multiple).radiance,
                          elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun)
             rad = sample_sky_map(sky, dirs)
         if sun_disk:

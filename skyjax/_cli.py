@@ -107,6 +107,11 @@ def _add_sky_options(p, method_default):
                    help="'rgb' (680, 550, 440 nm), 'spectral:N' (N samples in 380-780 nm) or a comma list [nm]")
     p.add_argument("--shells", type=_range_type("--shells", 2, 10000, int), default=40,
                    help="number of sampling shells, in [2, 10000]")
+    p.add_argument("--multiple-scattering", choices=("isotropic", "none"), default="isotropic",
+                   help="'isotropic': all orders >= 2 from an isotropic multiple-scattering table, with ground "
+                        "reflection; 'none': single scattering over a black ground")
+    p.add_argument("--ground-albedo", type=_range_type("--ground-albedo", 0.0, 1.0), default=0.1,
+                   help="Lambertian ground albedo (with --multiple-scattering isotropic), in [0, 1]")
     p.add_argument("--method", choices=("pixel", "map"), default=method_default,
                    help="'pixel': one ray per pixel; 'map': interpolate the sky map (--map-size)")
     p.add_argument("--map-size", type=_map_size, default=(64, 128),
@@ -146,7 +151,8 @@ def _sky_config(args, projection_low_deg) -> "skyjax.SkyConfig":
     import skyjax
 
     return skyjax.SkyConfig(shell_count=args.shells, map_shape=args.map_size,
-                            elevation_range_deg=(projection_low_deg, 90.0))
+                            elevation_range_deg=(projection_low_deg, 90.0),
+                            multiple_scattering=args.multiple_scattering)
 
 
 def _render(args) -> int:
@@ -160,7 +166,7 @@ def _render(args) -> int:
     size = f"{args.height} x {args.height}" if args.projection == "fisheye" else f"{args.width} x {args.height}"
     print(f"skyjax render: {args.projection} {size}, {len(wavelengths)} wavelengths, "
           f"sun at {args.sun_elevation:g} deg elevation, {args.sun_azimuth:g} deg azimuth ...", file=sys.stderr, flush=True)
-    atmosphere = skyjax.Atmosphere.earth(wavelengths, aerosol_density=args.aerosol_density)
+    atmosphere = skyjax.Atmosphere.earth(wavelengths, aerosol_density=args.aerosol_density, ground_albedo=args.ground_albedo)
     config = _sky_config(args, -90.0 if args.projection == "equirectangular" else 0.0)
     sun = skyjax.sun_direction(args.sun_azimuth, args.sun_elevation)
     image = skyjax.render_image(
@@ -219,7 +225,7 @@ def _batch(args) -> int:
     wavelengths = args.wavelengths if isinstance(args.wavelengths, tuple) else _wavelengths(args.wavelengths)
     elevations = args.sun_elevation if isinstance(args.sun_elevation, tuple) else _sun_range("--sun-elevation", -90, 90)(args.sun_elevation)
     azimuths = args.sun_azimuth if isinstance(args.sun_azimuth, tuple) else _sun_range("--sun-azimuth", -360, 360)(args.sun_azimuth)
-    atmosphere = skyjax.Atmosphere.earth(wavelengths, aerosol_density=args.aerosol_density)
+    atmosphere = skyjax.Atmosphere.earth(wavelengths, aerosol_density=args.aerosol_density, ground_albedo=args.ground_albedo)
     config = _sky_config(args, -90.0 if args.projection == "equirectangular" else 0.0)
     settings = {
         "viewer_altitude_m": args.altitude, "aerosol_density": args.aerosol_density, "projection": args.projection,

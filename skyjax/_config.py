@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 
 SHELL_PLACEMENTS = ("quadratic", "uniform", "exponential")
+MULTIPLE_SCATTERING = ("none", "isotropic")
 ELEVATION_SPACINGS = ("horizon", "uniform")
 
 
@@ -29,7 +30,13 @@ class SkyConfig:
             ``"exponential"`` (equal steps of Rayleigh density).
         transmittance_shape: (altitudes, zenith cosines) of the transmittance table.
         transmittance_steps: quadrature segments per ray when building the transmittance table.
-        orders: scattering orders (only 1, single scattering, is implemented).
+        orders: scattering orders computed exactly (only 1, single scattering, is implemented).
+        multiple_scattering: ``"none"`` (single scattering, black ground) or ``"isotropic"`` (all
+            orders >= 2 from an isotropic multiple-scattering table summed as a geometric series,
+            after Hillaire 2020, with a Lambertian ground of ``Atmosphere.ground_albedo``).
+        multiple_scattering_shape: (altitudes, sun zenith cosines) of that table.
+        multiple_scattering_directions: rays per table node.
+        multiple_scattering_shells: shells of those rays.
         ray_batch_size: rays per chunk in :func:`skyjax.radiance`; bounds memory for large
             images (``None``: all rays at once).
     """
@@ -42,6 +49,10 @@ class SkyConfig:
     transmittance_shape: tuple[int, int] = (64, 128)
     transmittance_steps: int = 32
     orders: int = 1
+    multiple_scattering: str = "none"
+    multiple_scattering_shape: tuple[int, int] = (16, 16)
+    multiple_scattering_directions: int = 32
+    multiple_scattering_shells: int = 16
     ray_batch_size: int | None = 65536
 
     def __post_init__(self):
@@ -74,6 +85,15 @@ class SkyConfig:
         positive_int("orders", self.orders, 1)
         if self.orders != 1:
             raise NotImplementedError(f"SkyConfig.orders = {self.orders}: only single scattering (orders=1) is implemented")
+        if self.multiple_scattering not in MULTIPLE_SCATTERING:
+            raise ValueError(f"SkyConfig.multiple_scattering must be one of {MULTIPLE_SCATTERING}, got {self.multiple_scattering!r}")
+        object.__setattr__(self, "multiple_scattering_shape", tuple(self.multiple_scattering_shape))
+        if len(self.multiple_scattering_shape) != 2:
+            raise ValueError(f"SkyConfig.multiple_scattering_shape must be (altitudes, cosines), got {self.multiple_scattering_shape!r}")
+        positive_int("multiple_scattering_shape[0]", self.multiple_scattering_shape[0], 2)
+        positive_int("multiple_scattering_shape[1]", self.multiple_scattering_shape[1], 2)
+        positive_int("multiple_scattering_directions", self.multiple_scattering_directions, 2)
+        positive_int("multiple_scattering_shells", self.multiple_scattering_shells, 2)
         if self.ray_batch_size is not None:
             positive_int("ray_batch_size", self.ray_batch_size, 1)
 

@@ -101,14 +101,15 @@ class RaySamples(eqx.Module):
 
 
 def ray_samples(atmosphere, viewer_altitude_m, mu, config: SkyConfig) -> RaySamples:
-    """Sample points of rays of zenith cosines ``mu [...]`` from a viewer at ``viewer_altitude_m``.
+    """Sample points of rays of zenith cosines ``mu [...]`` from a viewer at ``viewer_altitude_m``
+    (a scalar, or one altitude per ray broadcasting against ``mu``).
 
     Ray topology (does the ray hit the ground, does it reach the atmosphere) is decided here once.
     All differences of radii are formed from altitudes, so nothing cancels in float32.
     """
     R = atmosphere.bottom_radius_m
     top = atmosphere.top_altitude_m
-    h0 = viewer_altitude_m
+    h0 = jnp.broadcast_to(jnp.asarray(viewer_altitude_m, dtype=jnp.result_type(mu)), jnp.shape(mu))[..., None]
     r0 = R + h0
     shells = shell_altitudes(atmosphere, config)
     mu = jnp.clip(mu, -1.0, 1.0)[..., None]  # [..., 1] against the slots

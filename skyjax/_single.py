@@ -108,6 +108,70 @@ def illumination(atmosphere, table: TransmittanceTable, altitude_m, mu_s):
     return tau_sun, sun_visible_fraction(atmosphere, altitude_m, mu_s)
 
 
+class RayIntegrals(eqx.Module):
+    """What every scattering order needs along a batch of view rays ``[...]`` (``S`` samples).
+
+    Fields: ``samples``; ``log_rho [..., S, 2]`` and ``density [..., S, 3]``; ``tau_view [..., S, L]``
+    (optical depth from the viewer); ``mu_s [..., S]`` (the sun's zenith cosine at each sample);
+    ``tau_sun [..., S, L]`` and ``visible [..., S]`` (illumination); ``sun_segments
+    [..., S-1, L, 2]``: per species, ``integral rho T_sun V T_view dt`` over each segment [m];
+    ``view_segments [..., S-1, L, 2]``: per species, ``integral rho T_view dt`` [m].
+    """
+
+    samples: RaySamples
+    log_rho: jax.Array
+    density: jax.Array
+    tau_view: jax.Array
+    mu_s: jax.Array
+    tau_sun: jax.Array
+    visible: jax.Array
+    sun_segments: jax.Array
+    view_segments: jax.Array
+
+
+def trace_rays(atmosphere, table: TransmittanceTable, sun_direction, view_directions, viewer_altitude_m, config: SkyConfig) -> RayIntegrals:
+    """Sample points, densities, attenuation, illumination and segment integrals of view rays.
+
+    ``view_directions [..., 3]``; ``sun_direction`` and ``viewer_altitude_m`` broadcast against the
+    ray batch ``[...]`` (one sun and viewer for all rays, or one per ray).
+    """
+    R = atmosphere.bottom_radius_m
+    sun = jnp.asarray(sun_direction)
+    batch = jnp.broadcast_shapes(view_directions.shape[:-1], sun.shape[:-1], jnp.shape(viewer_altitude_m))
+    view_directions = jnp.broadcast_to(view_directions, batch + (3,))
+    mu = view_directions[..., 2]
+    nu = jnp.clip(jnp.sum(view_directions * sun, axis=-1), -1.0, 1.0)
+    mu_s0 = jnp.broadcast_to(sun[..., 2], mu.shape)[..., None]
+    altitude = jnp.broadcast_to(jnp.asarray(viewer_altitude_m, dtype=mu.dtype), mu.shape)
+    samples = ray_samples(atmosphere, altitude, mu, config)
+    t, h = samples.distance_m, samples.altitude_m
+
+    log_rho, density, column_view = view_ray_columns(atmosphere, samples)
+    dt = jnp.diff(t, axis=-1)[..., None, None]  # [..., S-1, 1, 1]
+    tau_view = column_view @ extinction_per_species(atmosphere)  # [..., S, L]
+
+    # Illumination map: the sun's zenith cosine at each sample, mu_s = (r0 mu_s0 + t nu) / r.
+    r0 = R + altitude[..., None]
+    mu_s = jnp.clip((r0 * mu_s0 + t * nu[..., None]) / (R + h), -1.0, 1.0)
+    tau_sun, visible = illumination(atmosphere, table, h, mu_s)
+
+    # Log-linear segments of exp(g_s), g_s = log rho_s - tau_sun - tau_view (and without tau_sun).
+    g_view = log_rho[..., None, :] - tau_view[..., :, None]  # [..., S, L, 2]
+    g_sun = g_view - tau_sun[..., :, None]
+    mean_visible = 0.5 * (visible[..., :-1] + visible[..., 1:])[..., None, None]
+    sun_segments = loglinear_segment_integral(g_sun[..., :-1, :, :], g_sun[..., 1:, :, :], dt) * mean_visible
+    view_segments = loglinear_segment_integral(g_view[..., :-1, :, :], g_view[..., 1:, :, :], dt)
+    return RayIntegrals(samples=samples, log_rho=log_rho, density=density, tau_view=tau_view, mu_s=mu_s,
+                        tau_sun=tau_sun, visible=visible, sun_segments=sun_segments, view_segments=view_segments)
+
+
+def ground_irradiance(rays: RayIntegrals):
+    """Direct-sun irradiance on the ground at each ray's last sample ``[..., L]`` (per unit solar
+    irradiance; 0 for rays that do not end at the ground)."""
+    last = jnp.exp(-rays.tau_sun[..., -1, :]) * rays.visible[..., -1:] * jnp.maximum(rays.mu_s[..., -1:], 0.0)
+    return jnp.where(rays.samples.hits_ground[..., None], last, 0.0)
+
+
 def single_scattering_maps(
     atmosphere,
     table: TransmittanceTable,
@@ -115,40 +179,41 @@ def single_scattering_maps(
     view_directions,
     viewer_altitude_m,
     config: SkyConfig,
+    multiple=None,
 ) -> ScatteringMaps:
-    """All single-scattering maps for view directions ``[..., 3]`` (ENU unit vectors)."""
-    R = atmosphere.bottom_radius_m
-    mu = view_directions[..., 2]
-    nu = jnp.clip(view_directions @ sun_direction, -1.0, 1.0)
-    mu_s0 = sun_direction[2]
-    samples = ray_samples(atmosphere, viewer_altitude_m, mu, config)
-    t, h = samples.distance_m, samples.altitude_m
+    """All scattering maps for view directions ``[..., 3]`` (ENU unit vectors).
 
-    log_rho, density, column_view = view_ray_columns(atmosphere, samples)
-    dt = jnp.diff(t, axis=-1)[..., None]  # [..., S-1, 1]
-    tau_view = column_view @ extinction_per_species(atmosphere)  # [..., S, L]
-
-    # Illumination map: the sun's zenith cosine at each sample, mu_s = (r0 mu_s0 + t nu) / r.
-    r0 = R + viewer_altitude_m
-    mu_s = jnp.clip((r0 * mu_s0 + t * nu[..., None]) / (R + h), -1.0, 1.0)
-    tau_sun, visible = illumination(atmosphere, table, h, mu_s)
-
-    # Scattering maps: log-linear segments of exp(g_s), g_s = log rho_s - tau_sun - tau_view.
-    g = log_rho[..., None, :] - (tau_sun + tau_view)[..., :, None]  # [..., S, L, 2]
-    mean_visible = 0.5 * (visible[..., :-1] + visible[..., 1:])[..., None, None]
-    segment = loglinear_segment_integral(g[..., :-1, :, :], g[..., 1:, :, :], dt[..., None]) * mean_visible
+    With ``multiple`` (a :class:`~skyjax._multiple.MultipleScatteringTable`) the scattering maps
+    also hold the isotropic multiple-scattering source of every segment and the light reflected by
+    a Lambertian ground (direct sun and multiply scattered skylight) is added for rays that end there.
+    """
+    rays = trace_rays(atmosphere, table, sun_direction, view_directions, viewer_altitude_m, config)
+    nu = jnp.clip(jnp.sum(view_directions * jnp.asarray(sun_direction), axis=-1), -1.0, 1.0)
     phases = jnp.stack([rayleigh_phase(nu), mie_phase(atmosphere.mie_phase_function, nu, atmosphere.mie_g)], axis=-1)
-    weights = scattering_per_species(atmosphere).T * phases[..., None, :]  # [..., L, 2]
-    scattering = jnp.sum(segment * weights[..., None, :, :], axis=-1)  # [..., S-1, L]
+    beta = scattering_per_species(atmosphere).T  # [L, 2]
+    weights = beta * phases[..., None, :]  # [..., L, 2]
+    scattering = jnp.sum(rays.sun_segments * weights[..., None, :, :], axis=-1)  # [..., S-1, L]
+    if multiple is not None:
+        from ._multiple import lookup_multiple_scattering
+
+        psi = lookup_multiple_scattering(multiple, atmosphere, rays.samples.altitude_m, rays.mu_s)  # [..., S, L]
+        mean_psi = 0.5 * (psi[..., :-1, :] + psi[..., 1:, :])
+        scattering = scattering + mean_psi * jnp.sum(rays.view_segments * beta, axis=-1)
     scattering = jnp.concatenate([scattering, jnp.zeros_like(scattering[..., :1, :])], axis=-2)
+    radiance = jnp.sum(scattering, axis=-2)
+    if multiple is not None:
+        # A Lambertian ground seen at the end of the ray: (albedo / pi) (E_sun + E_sky), with the
+        # isotropic multiple-scattering radiance psi giving E_sky = pi psi at the ground.
+        ground = ground_irradiance(rays) / jnp.pi + jnp.where(rays.samples.hits_ground[..., None], psi[..., -1, :], 0.0)
+        radiance = radiance + atmosphere.ground_albedo * ground * jnp.exp(-rays.tau_view[..., -1, :])
 
     return ScatteringMaps(
-        samples=samples,
-        density=density,
-        illumination=jnp.exp(-tau_sun) * visible[..., None],
+        samples=rays.samples,
+        density=rays.density,
+        illumination=jnp.exp(-rays.tau_sun) * rays.visible[..., None],
         rayleigh_phase=phases[..., 0],
         mie_phase=phases[..., 1],
-        attenuation=jnp.exp(-tau_view),
+        attenuation=jnp.exp(-rays.tau_view),
         scattering=scattering,
-        radiance=jnp.sum(scattering, axis=-2),
+        radiance=radiance,
     )

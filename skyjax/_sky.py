@@ -86,6 +86,17 @@ def canonical_atmosphere(atmosphere: Atmosphere) -> Atmosphere:
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), atmosphere)
 
 
+def precompute_tables(atmosphere, config: SkyConfig):
+    """The tables a configuration needs: the transmittance table, and the multiple-scattering
+    table when ``config.multiple_scattering == "isotropic"`` (else None)."""
+    table = transmittance_table(atmosphere, config)
+    if config.multiple_scattering == "isotropic":
+        from ._multiple import isotropic_multiple_scattering_table
+
+        return table, isotropic_multiple_scattering_table(atmosphere, table, config)
+    return table, None
+
+
 def to_units(radiance, atmosphere, units):
     return radiance * atmosphere.solar_irradiance if units == "absolute" else radiance
 
@@ -96,8 +107,8 @@ def _sky_map(atmosphere, sun, altitude, config, units):
     atmosphere = checked(atmosphere)
     altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
     elevation, azimuth, views = map_directions(config, atmosphere.bottom_radius_m.dtype)
-    table = transmittance_table(atmosphere, config)
-    maps = single_scattering_maps(atmosphere, table, sun, views, altitude, config)
+    table, multiple = precompute_tables(atmosphere, config)
+    maps = single_scattering_maps(atmosphere, table, sun, views, altitude, config, multiple)
     return SkyMap(
         radiance=to_units(maps.radiance, atmosphere, units),
         elevation=elevation,
@@ -126,7 +137,7 @@ def sky_map(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig
     return _sky_map(atmosphere, sun, altitude, config, units)
 
 
-def radiance_for_views(atmosphere, table, sun, views, altitude, config):
+def radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple=None):
     """Relative radiance ``[..., L]`` for view directions ``[..., 3]`` with a given table, in chunks
     of ``config.ray_batch_size`` rays (pure; used by the single and the batched entry points)."""
     shape = views.shape[:-1]
@@ -134,7 +145,7 @@ def radiance_for_views(atmosphere, table, sun, views, altitude, config):
     flat = flat / jnp.linalg.norm(flat, axis=-1, keepdims=True)
 
     def one(view):
-        return single_scattering_maps(atmosphere, table, sun, view, altitude, config).radiance
+        return single_scattering_maps(atmosphere, table, sun, view, altitude, config, multiple).radiance
 
     if config.ray_batch_size is None or flat.shape[0] <= config.ray_batch_size:
         out = jax.vmap(one)(flat)
@@ -155,8 +166,8 @@ def _radiance(atmosphere, sun, views, altitude, config, units):
     TRACE_COUNTS["radiance"] += 1
     atmosphere = checked(atmosphere)
     altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
-    table = transmittance_table(atmosphere, config)
-    return to_units(radiance_for_views(atmosphere, table, sun, views, altitude, config), atmosphere, units)
+    table, multiple = precompute_tables(atmosphere, config)
+    return to_units(radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple), atmosphere, units)
 
 
 def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: SkyConfig = SkyConfig(), *, altitude_m=10.0, units="relative"):
@@ -181,8 +192,8 @@ def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: Sky
 def _maps(atmosphere, sun, views, altitude, config):
     atmosphere = checked(atmosphere)
     altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
-    table = transmittance_table(atmosphere, config)
-    return single_scattering_maps(atmosphere, table, sun, views, altitude, config)
+    table, multiple = precompute_tables(atmosphere, config)
+    return single_scattering_maps(atmosphere, table, sun, views, altitude, config, multiple)
 
 
 def scattering_maps(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0, view_directions=None) -> ScatteringMaps:

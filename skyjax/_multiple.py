@@ -1,0 +1,89 @@
+"""A cheaper treatment of all scattering orders >= 2: an isotropic multiple-scattering table.
+
+After Hillaire 2020 ("A scalable and production ready sky and atmosphere rendering technique",
+EGSR, doi:10.1111/cgf.14050). At a point ``x`` (altitude ``h``, sun zenith cosine ``mu_s``),
+rays in ``N`` directions ``omega_j`` (a Fibonacci lattice on the sphere, equal weights) give
+
+- the second-order light arriving at ``x``, assuming an isotropic phase function at the first
+  scattering: ``L2(x) = mean_j [ integral sigma_s T_view T_sun V dt / (4 pi)
+  + T_view(ground) (albedo / pi) E_sun(ground) ]``;
+- the fraction of isotropic light at ``x`` that is scattered again before it leaves:
+  ``f(x) = mean_j integral sigma_s T_view dt``;
+
+and every order >= 2 is summed as a geometric series, ``psi(x) = L2(x) / (1 - f(x))``, the mean
+radiance (1/sr per unit solar irradiance) arriving at ``x`` through multiple scattering. The
+view-ray integral then adds the isotropic source ``sigma_s(x) psi(x)``, and a ground seen at the end
+of a ray reflects ``(albedo / pi) (E_sun + pi psi)``.
+
+It is exact for neither the angular shape of multiply scattered light nor its orders, but it costs
+one small table over (altitude, sun zenith) and adds one lookup per sample point.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._atmosphere import scattering_per_species
+from ._config import SkyConfig
+from ._single import ground_irradiance, trace_rays
+from ._transmittance import TransmittanceTable
+
+
+class MultipleScatteringTable(eqx.Module):
+    """``psi [n_h, n_mu_s, L]`` [1/sr]: mean multiply scattered radiance over altitude
+    ``h = top x^2`` (``x`` uniform in [0, 1]) and sun zenith cosine ``mu_s`` uniform in [-1, 1]."""
+
+    psi: jax.Array
+
+
+def fibonacci_directions(count: int) -> np.ndarray:
+    """``count`` unit vectors ``[count, 3]`` spread evenly over the sphere (equal-area lattice)."""
+    i = np.arange(count) + 0.5
+    z = 1.0 - 2.0 * i / count
+    phi = np.pi * (1.0 + np.sqrt(5.0)) * i
+    rho = np.sqrt(1.0 - z * z)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=-1)
+
+
+def isotropic_multiple_scattering_table(atmosphere, table: TransmittanceTable, config: SkyConfig) -> MultipleScatteringTable:
+    """Precompute :class:`MultipleScatteringTable` (``config.multiple_scattering_shape``,
+    ``config.multiple_scattering_directions`` rays per node through
+    ``config.multiple_scattering_shells`` shells)."""
+    n_h, n_mus = config.multiple_scattering_shape
+    dtype = atmosphere.bottom_radius_m.dtype
+    x = jnp.linspace(0.0, 1.0, n_h, dtype=dtype)
+    altitude = atmosphere.top_altitude_m * x * x
+    mu_s = jnp.linspace(-1.0, 1.0, n_mus, dtype=dtype)
+    sun = jnp.stack([jnp.sqrt(jnp.maximum(1.0 - mu_s * mu_s, 0.0)), jnp.zeros_like(mu_s), mu_s], axis=-1)
+    views = jnp.asarray(fibonacci_directions(config.multiple_scattering_directions), dtype=dtype)
+    ray_config = config.replace(shell_count=config.multiple_scattering_shells)
+
+    def per_altitude(h):
+        rays = trace_rays(atmosphere, table, sun[:, None, :], views[None, :, :], h, ray_config)  # [n_mus, N]
+        beta = scattering_per_species(atmosphere).T  # [L, 2]
+        inscattered = jnp.sum(rays.sun_segments * beta, axis=(-3, -1)) / (4.0 * jnp.pi)  # [n_mus, N, L]
+        ground = atmosphere.ground_albedo / jnp.pi * ground_irradiance(rays) * jnp.exp(-rays.tau_view[..., -1, :])
+        transfer = jnp.sum(rays.view_segments * beta, axis=(-3, -1))
+        second = jnp.mean(inscattered + ground, axis=-2)  # [n_mus, L]
+        fraction = jnp.mean(transfer, axis=-2)
+        return second / jnp.maximum(1.0 - fraction, 1e-6)
+
+    return MultipleScatteringTable(psi=jax.lax.map(per_altitude, altitude))
+
+
+def lookup_multiple_scattering(ms: MultipleScatteringTable, atmosphere, altitude_m, mu_s):
+    """Bilinear lookup of ``psi`` ``[..., L]`` at altitudes [m] and sun zenith cosines ``[...]``."""
+    n_h, n_mus = ms.psi.shape[:2]
+    x = jnp.sqrt(jnp.clip(altitude_m / atmosphere.top_altitude_m, 0.0, 1.0) + 1e-30)
+    u = jnp.clip(x * (n_h - 1), 0.0, n_h - 1)
+    v = jnp.clip((mu_s + 1.0) * 0.5 * (n_mus - 1), 0.0, n_mus - 1)
+    i0 = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, n_h - 2)
+    j0 = jnp.clip(jnp.floor(v).astype(jnp.int32), 0, n_mus - 2)
+    fu = (u - i0)[..., None]
+    fv = (v - j0)[..., None]
+    p = ms.psi
+    return ((1 - fu) * ((1 - fv) * p[i0, j0] + fv * p[i0, j0 + 1])
+            + fu * ((1 - fv) * p[i0 + 1, j0] + fv * p[i0 + 1, j0 + 1]))

@@ -1,0 +1,89 @@
+"""The isotropic multiple-scattering approximation (all orders >= 2) and ground reflection."""
+
+import os
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import skyjax
+
+from conftest import alien_atmosphere
+from helpers import views_from_zenith_azimuth
+
+DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_reference.npz")
+MS = skyjax.SkyConfig(multiple_scattering="isotropic")
+
+
+def test_against_disort_all_orders(x64):
+    # DISORT's full radiance (all orders, plane-parallel, black ground). Single scattering alone is
+    # 15 % low in median; the isotropic approximation was measured at 1.8 % median and 4.7 %
+    # maximum error. The bounds leave room for the approximation only, not for a broken table
+    # (dropping the geometric series or the 1 / 4 pi would fail them).
+    d = np.load(DATA)
+    for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
+        atm = skyjax.Atmosphere.earth(d["wavelength_nm"], bottom_radius_m=1e10, top_radius_m=1e10 + 1e5,
+                                      aerosol_density=aerosol, ground_albedo=0.0)
+        errors = []
+        for i, sun_zenith in enumerate(d["sun_zenith_deg"]):
+            views = views_from_zenith_azimuth(d["view_zenith_deg"][:, None], d["rel_azimuth_deg"][None, :])
+            L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 90.0 - sun_zenith), views, MS, altitude_m=0.0))
+            errors.append(L / d[f"{name}_radiance"][:, i].transpose(1, 2, 0) - 1)
+        errors = np.abs(np.array(errors))
+        assert np.median(errors) < 0.03 and errors.max() < 0.07, (name, np.median(errors), errors.max())
+
+
+@pytest.mark.parametrize("albedo, key, median_bound, max_bound", [(0.0, "a000", 0.04, 0.12), (0.3, "a030", 0.07, 0.25)])
+def test_against_spherical_monte_carlo(x64, albedo, key, median_bound, max_bound):
+    # Sun at 10 degrees, horizon views: the hardest case for an isotropic approximation. Measured:
+    # black ground 2.8 % median, 9.8 % max; albedo 0.3: 5.3 % median, 20 % max.
+    d = np.load(DATA)
+    atm = skyjax.Atmosphere.earth(d["mc_wavelengths_nm"], ground_albedo=albedo)
+    views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
+    L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 10.0), views, MS, altitude_m=10.0))
+    errors = np.abs(L / d[f"mc_radiance_{key}"] - 1)
+    assert np.median(errors) < median_bound and errors.max() < max_bound, (np.median(errors), errors.max())
+
+
+def test_multiple_scattering_grows_as_the_square_of_the_coefficients(x64):
+    # In the optically thin limit single scattering is linear in the scattering coefficients and
+    # every higher order at least quadratic: doubling them multiplies the excess over single
+    # scattering by 4 (to O(tau)); with tau ~ 1e-3 here, within 2 %.
+    views = views_from_zenith_azimuth(np.array([0.0, 50.0, 80.0]), np.array([0.0, 90.0, 180.0]))
+    sun = skyjax.sun_direction(30.0, 40.0)
+
+    def excess(scale):
+        base = alien_atmosphere(ground_albedo=0.0)
+        atm = eqx.tree_at(lambda a: (a.rayleigh_density, a.aerosol_density), base, (jnp.asarray(scale), jnp.asarray(scale)))
+        return (np.asarray(skyjax.radiance(atm, sun, views, MS)) - np.asarray(skyjax.radiance(atm, sun, views)))
+
+    ratio = excess(2e-3) / excess(1e-3)
+    np.testing.assert_allclose(ratio, 4.0, rtol=0.02)
+
+
+def test_ground_albedo_brightens_the_lower_sky_and_the_ground():
+    sun = skyjax.sun_direction(0.0, 35.0)
+    config = MS.replace(elevation_range_deg=(-90.0, 90.0), map_shape=(17, 8))
+    dark = np.asarray(skyjax.sky_map(skyjax.Atmosphere.earth(ground_albedo=0.0), sun, config).radiance)
+    bright = np.asarray(skyjax.sky_map(skyjax.Atmosphere.earth(ground_albedo=0.8), sun, config).radiance)
+    assert np.all(bright >= dark * (1 - 1e-6))
+    below, horizon, zenith = 2, 8, 16  # rows: -74 deg (the ground), 0 deg, 90 deg
+    gain = bright / dark
+    assert gain[below].min() > 10  # the ground itself now reflects
+    assert gain[horizon].mean() > gain[zenith].mean() > 1.0
+
+
+def test_gradients_finite_with_multiple_scattering(x64):
+    atm = skyjax.Atmosphere.earth()
+    views = views_from_zenith_azimuth(np.array([0.0, 89.9, 90.1, 180.0]), np.array([0.0, 90.0, 180.0, 0.0]))
+    config = MS.replace(shell_count=12)
+
+    def total(a, el):
+        return jnp.sum(skyjax.radiance(a, skyjax.sun_direction(0.0, el), views, config))
+
+    for el in [30.0, -3.0]:
+        grads = jax.grad(total)(atm, el)
+        assert all(np.all(np.isfinite(np.asarray(g))) for g in jax.tree_util.tree_leaves(grads))
+    assert float(jax.grad(total)(atm, 30.0).ground_albedo.sum()) > 0
