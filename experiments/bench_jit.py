@@ -7,7 +7,9 @@ exponent of a log-log fit); float32 against float64; XLA's floating-point count 
 CPU's measured matmul peak; and a retrace check. The first row is the seed paper's workload
 (its single-scattering part: 32 x 60 map, 40 shells, 3 wavelengths, viewer at 10 m).
 
-Multiple scattering (orders, sampling directions) is not implemented yet, so those axes are absent.
+Orders: single scattering (order 1) against all orders through the isotropic multiple-scattering
+table; directions: the rays per node of that table. (The exact orders >= 2 of the seed method are
+not implemented yet.)
 
     python experiments/bench_jit.py [--quick]     # writes experiments/results/bench_jit.json
 """
@@ -114,6 +116,15 @@ def main(quick: bool = False):
         xs.append(n)
         ts.append(r["steady_median_s"])
     exponents["wavelengths"] = _exponent(xs, ts)
+    # Orders and sampling directions (isotropic multiple scattering).
+    record("orders", "all orders (isotropic table), seed map", _forward(SEED.replace(multiple_scattering="isotropic"), atm))
+    xs, ts = [], []
+    for n in ([16, 32] if quick else [16, 32, 64, 128]):
+        config = SEED.replace(multiple_scattering="isotropic", multiple_scattering_directions=n)
+        r = record("scaling", f"multiple-scattering directions = {n}", _forward(config, atm), axis="directions", value=n)
+        xs.append(n)
+        ts.append(r["steady_median_s"])
+    exponents["multiple-scattering directions"] = _exponent(xs, ts)
     out["scaling_exponents"] = exponents
     print("time ~ size^k:", {k: round(v, 2) for k, v in exponents.items()})
 

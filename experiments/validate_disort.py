@@ -1,16 +1,19 @@
-"""Single scattering against the independent references in ../shared/reference/ (full grids).
+"""skyjax against the independent references in ../shared/reference/ (full grids).
 
-- DISORT's exact single-scattering quadrature (plane-parallel, 100 km, Rayleigh and Rayleigh +
-  aerosol, sun zenith 0-75 deg, view zenith 0-85 deg, every 2 deg of azimuth): skyjax with a
-  1e10 m planet (the plane-parallel limit: at 85 deg a 1e9 m planet still differs by 7e-4),
-  viewer on the ground, float64.
-- The spherical Monte Carlo's order-1 tally (sun at 10 deg, horizon views, black ground), with
-  its standard errors.
+- DISORT (plane-parallel, 100 km, Rayleigh and Rayleigh + aerosol, black ground, sun zenith
+  0-75 deg, view zenith 0-85 deg, every 2 deg of azimuth): skyjax with a 1e10 m planet (the
+  plane-parallel limit: at 85 deg a 1e9 m planet still differs by 7e-4), viewer on the ground,
+  float64. Single scattering against DISORT's exact single-scattering quadrature; the isotropic
+  multiple-scattering approximation against its all-orders radiance.
+- The spherical Monte Carlo (sun at 10 deg, horizon views): its order-1 tally for single
+  scattering (black ground); its all-orders radiance, black ground and albedo 0.3, for the
+  approximation.
 
-For the default configuration and a fine one. Writes experiments/results/validate_single.json
-and validate_single.png (relative error against view zenith).
+Single scattering for the default configuration and a fine one. Writes
+experiments/results/validate_disort.json and validate_disort.png (single scattering's relative
+error against view zenith).
 
-    python experiments/validate_single.py [--reference ../shared/reference]
+    python experiments/validate_disort.py [--reference ../shared/reference]
 """
 
 from __future__ import annotations
@@ -76,6 +79,37 @@ def monte_carlo(reference, config):
             "horizon_max": float(np.abs(rel[horizon]).max())}
 
 
+def multiple(reference):
+    """The isotropic multiple-scattering approximation against all-orders references."""
+    config = skyjax.SkyConfig(multiple_scattering="isotropic")
+    out = {"config": config.to_dict()}
+    for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
+        d = np.load(os.path.join(reference, "disort", f"{name}.npz"))
+        atm = skyjax.Atmosphere.earth(d["wavelength_nm"], bottom_radius_m=1e10, top_radius_m=1e10 + 1e5,
+                                      aerosol_density=aerosol, ground_albedo=0.0)
+        vz = np.deg2rad(d["view_zenith_deg"])[:, None]
+        ra = np.deg2rad(d["rel_azimuth_deg"])[None, :]
+        views = skyjax.direction(jnp.asarray(ra + 0 * vz), jnp.asarray(np.pi / 2 - vz + 0 * ra))
+        for i, sz in enumerate(d["sun_zenith_deg"]):
+            sun = skyjax.sun_direction(0.0, 90.0 - sz)
+            L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=0.0))
+            single = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=0.0))
+            ref = d["radiance"][:, i].transpose(1, 2, 0)
+            out[f"disort_{name}_sun_zenith_{sz:g}"] = {**_stats(L / ref - 1), "single_scattering_only": _stats(single / ref - 1)}
+    m = np.load(os.path.join(reference, "montecarlo", "mc_b_rayleigh_mie_top6420km_h10m_sun+10.npz"))
+    sun = skyjax.sun_direction(0.0, float(m["sun_elevation_deg"]))
+    views = skyjax.direction(jnp.deg2rad(m["view_rel_azimuth_deg"]), jnp.deg2rad(m["view_elevation_deg"]))
+    for albedo, key in [(0.0, "a000"), (0.3, "a030")]:
+        atm = skyjax.Atmosphere.earth(m["wavelengths_nm"], ground_albedo=albedo)
+        L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=float(m["viewer_altitude_m"])))
+        out[f"montecarlo_{key}"] = _stats(L / m[f"radiance_{key}"] - 1)
+    worst = max(v["max"] for k, v in out.items() if k.startswith("disort"))
+    print(f"isotropic multiple scattering: DISORT worst max {worst:.3f}, worst median "
+          f"{max(v['median'] for k, v in out.items() if k.startswith('disort')):.3f}; MC a000 {out['montecarlo_a000']}, "
+          f"a030 {out['montecarlo_a030']}")
+    return out
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reference", default=os.path.join(HERE, "..", "..", "shared", "reference"))
@@ -93,7 +127,8 @@ def main():
         print(f"{label:8s} DISORT ss: worst max {worst:.2e}, worst median {max(v['median'] for v in d.values()):.2e}; "
               f"MC order 1: median {mc['median']:.2e}, max {mc['max']:.2e}, max |z| {mc['max_abs_z']:.1f} "
               f"({time.perf_counter() - start:.0f} s)")
-    write_json(os.path.join(RESULTS, "validate_single.json"), payload)
+    payload["multiple_scattering"] = multiple(args.reference)
+    write_json(os.path.join(RESULTS, "validate_disort.json"), payload)
     try:
         import matplotlib
 
@@ -113,7 +148,7 @@ def main():
     axes[1].legend(fontsize=6, ncol=2)
     fig.suptitle("Single scattering against DISORT's exact quadrature (plane-parallel)")
     fig.tight_layout()
-    fig.savefig(os.path.join(RESULTS, "validate_single.png"), dpi=90)
+    fig.savefig(os.path.join(RESULTS, "validate_disort.png"), dpi=90)
 
 
 if __name__ == "__main__":
