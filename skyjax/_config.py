@@ -30,7 +30,15 @@ class SkyConfig:
             ``"exponential"`` (equal steps of Rayleigh density).
         transmittance_shape: (altitudes, zenith cosines) of the transmittance table.
         transmittance_steps: quadrature segments per ray when building the transmittance table.
-        orders: scattering orders computed exactly (only 1, single scattering, is implemented).
+        orders: scattering orders computed exactly: 1 (single scattering) or 2 (the seed's second
+            order through ``n_omega`` sampling directions and a single-scattering table).
+        n_omega: sampling directions of the second order (a Fibonacci lattice, equal weights).
+        second_order_table_shape: (altitudes, zenith cosines (even: half hit the ground), sun
+            zenith cosines, view-sun cosines) of the single-scattering table the second order reads.
+        second_order_shells: shells of the rays that fill that table.
+        second_order_species: ``"rayleigh_mie"`` (both scatter at the second event) or
+            ``"rayleigh"`` (only molecules, as in the paper).
+        second_order_ray_batch: view rays per chunk of second-order lookups (bounds memory).
         multiple_scattering: ``"none"`` (single scattering, black ground) or ``"isotropic"`` (all
             orders >= 2 from an isotropic multiple-scattering table summed as a geometric series,
             after Hillaire 2020, with a Lambertian ground of ``Atmosphere.ground_albedo``).
@@ -49,6 +57,11 @@ class SkyConfig:
     transmittance_shape: tuple[int, int] = (64, 128)
     transmittance_steps: int = 32
     orders: int = 1
+    n_omega: int = 15
+    second_order_table_shape: tuple[int, int, int, int] = (16, 32, 16, 8)
+    second_order_shells: int = 20
+    second_order_species: str = "rayleigh_mie"
+    second_order_ray_batch: int = 16
     multiple_scattering: str = "none"
     multiple_scattering_shape: tuple[int, int] = (16, 16)
     multiple_scattering_directions: int = 32
@@ -83,8 +96,17 @@ class SkyConfig:
         positive_int("transmittance_shape[1]", self.transmittance_shape[1], 2)
         positive_int("transmittance_steps", self.transmittance_steps, 1)
         positive_int("orders", self.orders, 1)
-        if self.orders != 1:
-            raise NotImplementedError(f"SkyConfig.orders = {self.orders}: only single scattering (orders=1) is implemented")
+        if self.orders > 2:
+            raise NotImplementedError(f"SkyConfig.orders = {self.orders}: orders 1 and 2 are implemented")
+        positive_int("n_omega", self.n_omega, 1)
+        object.__setattr__(self, "second_order_table_shape", tuple(self.second_order_table_shape))
+        shape = self.second_order_table_shape
+        if len(shape) != 4 or any(not isinstance(n, int) or n < 2 for n in shape) or shape[1] % 2 or shape[1] < 4:
+            raise ValueError(f"SkyConfig.second_order_table_shape must be 4 integers >= 2 with an even second one >= 4, got {shape!r}")
+        positive_int("second_order_shells", self.second_order_shells, 2)
+        positive_int("second_order_ray_batch", self.second_order_ray_batch, 1)
+        if self.second_order_species not in ("rayleigh_mie", "rayleigh"):
+            raise ValueError(f"SkyConfig.second_order_species must be 'rayleigh_mie' or 'rayleigh', got {self.second_order_species!r}")
         if self.multiple_scattering not in MULTIPLE_SCATTERING:
             raise ValueError(f"SkyConfig.multiple_scattering must be one of {MULTIPLE_SCATTERING}, got {self.multiple_scattering!r}")
         object.__setattr__(self, "multiple_scattering_shape", tuple(self.multiple_scattering_shape))
@@ -94,6 +116,8 @@ class SkyConfig:
         positive_int("multiple_scattering_shape[1]", self.multiple_scattering_shape[1], 2)
         positive_int("multiple_scattering_directions", self.multiple_scattering_directions, 2)
         positive_int("multiple_scattering_shells", self.multiple_scattering_shells, 2)
+        if self.orders == 2 and self.multiple_scattering != "none":
+            raise ValueError("SkyConfig: orders=2 computes the second order exactly; combine it with multiple_scattering='none'")
         if self.ray_batch_size is not None:
             positive_int("ray_batch_size", self.ray_batch_size, 1)
 

@@ -179,14 +179,20 @@ def single_scattering_maps(
     view_directions,
     viewer_altitude_m,
     config: SkyConfig,
-    multiple=None,
+    higher_orders=None,
 ) -> ScatteringMaps:
     """All scattering maps for view directions ``[..., 3]`` (ENU unit vectors).
 
-    With ``multiple`` (a :class:`~skyjax._multiple.MultipleScatteringTable`) the scattering maps
-    also hold the isotropic multiple-scattering source of every segment and the light reflected by
-    a Lambertian ground (direct sun and multiply scattered skylight) is added for rays that end there.
+    ``higher_orders``: None (single scattering); a
+    :class:`~skyjax._multiple.MultipleScatteringTable` (the scattering maps also hold the isotropic
+    multiple-scattering source of every segment, and a Lambertian ground reflects direct sun and
+    multiply scattered skylight at the end of the rays that hit it); or a
+    :class:`~skyjax._second.SingleScatteringTable` (the maps also hold the second order).
     """
+    from ._second import SingleScatteringTable
+
+    second = higher_orders if isinstance(higher_orders, SingleScatteringTable) else None
+    multiple = None if second is not None else higher_orders
     rays = trace_rays(atmosphere, table, sun_direction, view_directions, viewer_altitude_m, config)
     nu = jnp.clip(jnp.sum(view_directions * jnp.asarray(sun_direction), axis=-1), -1.0, 1.0)
     phases = jnp.stack([rayleigh_phase(nu), mie_phase(atmosphere.mie_phase_function, nu, atmosphere.mie_g)], axis=-1)
@@ -199,6 +205,9 @@ def single_scattering_maps(
         psi = lookup_multiple_scattering(multiple, atmosphere, rays.samples.altitude_m, rays.mu_s)  # [..., S, L]
         mean_psi = 0.5 * (psi[..., :-1, :] + psi[..., 1:, :])
         scattering = scattering + mean_psi * jnp.sum(rays.view_segments * beta, axis=-1)
+    if second is not None:
+        scattering = scattering + _second_order_segments(atmosphere, second, rays, view_directions, sun_direction,
+                                                         viewer_altitude_m, config)
     scattering = jnp.concatenate([scattering, jnp.zeros_like(scattering[..., :1, :])], axis=-2)
     radiance = jnp.sum(scattering, axis=-2)
     if multiple is not None:
@@ -217,3 +226,26 @@ def single_scattering_maps(
         scattering=scattering,
         radiance=radiance,
     )
+
+
+def _second_order_segments(atmosphere, second, rays: RayIntegrals, view_directions, sun_direction, viewer_altitude_m, config):
+    """Second-order radiance scattered toward the viewer by each segment ``[..., S-1, L]``."""
+    from ._second import second_order_source
+
+    R = atmosphere.bottom_radius_m
+    sun = jnp.asarray(sun_direction)
+    batch = rays.samples.distance_m.shape[:-1]
+    views = jnp.broadcast_to(view_directions, batch + (3,))
+    nu = jnp.broadcast_to(jnp.clip(jnp.sum(views * sun, axis=-1), -1.0, 1.0)[..., None], rays.mu_s.shape)
+    t, h = rays.samples.distance_m, rays.samples.altitude_m
+    r0 = R + jnp.broadcast_to(jnp.asarray(viewer_altitude_m, dtype=t.dtype), batch)[..., None]
+    mu_v = jnp.clip((r0 * views[..., 2:3] + t) / (R + h), -1.0, 1.0)  # view zenith cosine at each sample
+
+    # The lookups are large ([rays, samples, directions, 16 corners]): do them in chunks of rays.
+    flat = [x.reshape(-1, x.shape[-1]) for x in (h, mu_v, rays.mu_s, nu)]
+    chunk = min(config.second_order_ray_batch, flat[0].shape[0])
+    q = jax.lax.map(lambda a: second_order_source(second, atmosphere, *a, config), tuple(flat), batch_size=chunk)
+    q = q.reshape(batch + q.shape[1:])  # [..., S, L, 2]
+    mean_q = 0.5 * (q[..., :-1, :, :] + q[..., 1:, :, :])
+    beta = scattering_per_species(atmosphere).T
+    return jnp.sum(rays.view_segments * beta * mean_q, axis=-1)

@@ -94,6 +94,10 @@ def precompute_tables(atmosphere, config: SkyConfig):
         from ._multiple import isotropic_multiple_scattering_table
 
         return table, isotropic_multiple_scattering_table(atmosphere, table, config)
+    if config.orders == 2:
+        from ._second import single_scattering_table
+
+        return table, single_scattering_table(atmosphere, table, config)
     return table, None
 
 

@@ -67,7 +67,7 @@ def test_invalid_config_is_refused():
     with pytest.raises(ValueError, match="elevation_range_deg"):
         skyjax.SkyConfig(elevation_range_deg=(10, 5))
     with pytest.raises(NotImplementedError, match="orders"):
-        skyjax.SkyConfig(orders=2)
+        skyjax.SkyConfig(orders=3)
     assert hash(skyjax.SkyConfig()) == hash(skyjax.SkyConfig())
 
 

@@ -1,0 +1,78 @@
+"""The seed's second order (n_omega sampling directions over a single-scattering table)."""
+
+import os
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import skyjax
+
+from conftest import alien_atmosphere
+from helpers import views_from_zenith_azimuth
+
+DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_reference.npz")
+
+
+def test_second_order_matches_the_monte_carlo_order_two_tally(x64):
+    # Order 2 = (orders 1 + 2) - (order 1). With 64 directions and a 24 x 64 x 24 x 16 table the
+    # measured error is 1.3 % in median and below 7 % above 10 degrees of elevation (the horizon
+    # toward the sun, where the aerosol's forward peak meets 64 directions, reaches 36 %).
+    d = np.load(DATA)
+    atm = skyjax.Atmosphere.earth(d["mc_wavelengths_nm"], ground_albedo=0.0)
+    views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
+    sun = skyjax.sun_direction(0.0, 10.0)
+    config = skyjax.SkyConfig(orders=2, n_omega=64, second_order_table_shape=(24, 64, 24, 16))
+    first = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=10.0))
+    both = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=10.0))
+    errors = np.abs((both - first) / d["mc_order2_a000"] - 1)
+    high = d["mc_view_elevation_deg"] >= 10
+    assert np.median(errors) < 0.025 and errors[high].max() < 0.10, (np.median(errors), errors[high].max())
+
+
+def test_second_order_grows_as_the_square_of_the_coefficients(x64):
+    # Order 2 is exactly quadratic in the scattering coefficients in the thin limit.
+    views = views_from_zenith_azimuth(np.array([0.0, 50.0, 80.0]), np.array([0.0, 90.0, 180.0]))
+    sun = skyjax.sun_direction(30.0, 40.0)
+    config = skyjax.SkyConfig(orders=2, shell_count=16, second_order_table_shape=(8, 16, 8, 8))
+
+    def excess(scale):
+        base = alien_atmosphere(ground_albedo=0.0)
+        atm = eqx.tree_at(lambda a: (a.rayleigh_density, a.aerosol_density), base, (jnp.asarray(scale), jnp.asarray(scale)))
+        return np.asarray(skyjax.radiance(atm, sun, views, config)) - np.asarray(skyjax.radiance(atm, sun, views, config.replace(orders=1)))
+
+    np.testing.assert_allclose(excess(2e-3) / excess(1e-3), 4.0, rtol=0.02)
+
+
+def test_error_falls_with_the_number_of_sampling_directions(x64):
+    # The paper's study: the error of the second order against a high direction count (here 256)
+    # falls as n_omega grows.
+    atm = skyjax.Atmosphere.earth()
+    sun = skyjax.sun_direction(0.0, 30.0)
+    views = views_from_zenith_azimuth(np.array([0.0, 30.0, 60.0, 80.0])[:, None], np.array([0.0, 90.0, 180.0])[None, :])
+    base = skyjax.SkyConfig(orders=2, shell_count=16, second_order_table_shape=(8, 16, 8, 8))
+    first = np.asarray(skyjax.radiance(atm, sun, views, base.replace(orders=1)))
+
+    def second(n):
+        return np.asarray(skyjax.radiance(atm, sun, views, base.replace(n_omega=n))) - first
+
+    reference = second(256)
+    errors = [np.median(np.abs(second(n) / reference - 1)) for n in (6, 24, 96)]
+    assert errors[0] > errors[1] > errors[2], errors
+
+
+def test_second_order_gradients_are_finite(x64):
+    atm = skyjax.Atmosphere.earth()
+    views = views_from_zenith_azimuth(np.array([0.0, 89.5, 90.5]), np.array([0.0, 90.0, 180.0]))
+    config = skyjax.SkyConfig(orders=2, shell_count=8, second_order_table_shape=(6, 8, 6, 4), n_omega=8)
+    grads = jax.grad(lambda a: jnp.sum(skyjax.radiance(a, skyjax.sun_direction(0.0, 5.0), views, config)))(atm)
+    assert all(np.all(np.isfinite(np.asarray(g))) for g in jax.tree_util.tree_leaves(grads))
+
+
+def test_orders_beyond_two_and_mixed_modes_are_refused():
+    with pytest.raises(NotImplementedError, match="orders"):
+        skyjax.SkyConfig(orders=3)
+    with pytest.raises(ValueError, match="multiple_scattering"):
+        skyjax.SkyConfig(orders=2, multiple_scattering="isotropic")
