@@ -7,9 +7,9 @@ exponent of a log-log fit); float32 against float64; XLA's floating-point count 
 CPU's measured matmul peak; and a retrace check. The first row is the seed paper's workload
 (its single-scattering part: 32 x 60 map, 40 shells, 3 wavelengths, viewer at 10 m).
 
-Orders: single scattering (order 1) against all orders through the isotropic multiple-scattering
-table; directions: the rays per node of that table. (The exact orders >= 2 of the seed method are
-not implemented yet.)
+Orders: single scattering (order 1), the seed's second order (orders 1 + 2, the paper's full
+workload with 15 directions) and all orders through the isotropic multiple-scattering table;
+directions: the rays per node of that table.
 
     python experiments/bench_jit.py [--quick]     # writes experiments/results/bench_jit.json
 """
@@ -118,6 +118,10 @@ def main(quick: bool = False):
     exponents["wavelengths"] = _exponent(xs, ts)
     # Orders and sampling directions (isotropic multiple scattering).
     record("orders", "all orders (isotropic table), seed map", _forward(SEED.replace(multiple_scattering="isotropic"), atm))
+    sun2 = skyjax.sun_direction(180.0, 10.0)
+    config2 = SEED.replace(orders=2)  # the paper's workload: 32 x 60, 40 shells, 15 directions, 2 orders
+    record("orders", "orders 1 + 2 (n_omega = 15), seed workload",
+           time_jitted(lambda a, s: skyjax.sky_map(a, s, config2).radiance, atm, sun2, repeats=5, warmup=1))
     xs, ts = [], []
     for n in ([16, 32] if quick else [16, 32, 64, 128]):
         config = SEED.replace(multiple_scattering="isotropic", multiple_scattering_directions=n)

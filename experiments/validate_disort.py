@@ -6,8 +6,8 @@
   float64. Single scattering against DISORT's exact single-scattering quadrature; the isotropic
   multiple-scattering approximation against its all-orders radiance.
 - The spherical Monte Carlo (sun at 10 deg, horizon views): its order-1 tally for single
-  scattering (black ground); its all-orders radiance, black ground and albedo 0.3, for the
-  approximation.
+  scattering (black ground); its order-2 tally for the second order (n_omega 6 to 128); its
+  all-orders radiance, black ground and albedo 0.3, for the approximation.
 
 Single scattering for the default configuration and a fine one. Writes
 experiments/results/validate_disort.json and validate_disort.png (single scattering's relative
@@ -110,6 +110,29 @@ def multiple(reference):
     return out
 
 
+def second_order(reference):
+    """The second order against the Monte Carlo's order-2 tally, for several n_omega and tables."""
+    m = np.load(os.path.join(reference, "montecarlo", "mc_b_rayleigh_mie_top6420km_h10m_sun+10.npz"))
+    atm = skyjax.Atmosphere.earth(m["wavelengths_nm"], ground_albedo=0.0)
+    sun = skyjax.sun_direction(0.0, float(m["sun_elevation_deg"]))
+    views = skyjax.direction(jnp.deg2rad(m["view_rel_azimuth_deg"]), jnp.deg2rad(m["view_elevation_deg"]))
+    altitude = float(m["viewer_altitude_m"])
+    first = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=altitude))
+    high = m["view_elevation_deg"] >= 10
+    out = {}
+    default_shape = skyjax.SkyConfig().second_order_table_shape
+    for n, shape in [(6, default_shape), (15, default_shape), (36, default_shape), (64, default_shape),
+                     (64, (24, 64, 24, 16)), (128, default_shape)]:
+        config = skyjax.SkyConfig(orders=2, n_omega=n, second_order_table_shape=shape)
+        both = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=altitude))
+        rel = (both - first) / m["order2_a000"] - 1
+        key = f"n_omega_{n}_table_{'x'.join(map(str, shape))}"
+        out[key] = {**_stats(rel), "above_10deg": _stats(rel[high])}
+        print(f"second order {key}: median {out[key]['median']:.3f}, max {out[key]['max']:.3f}; above 10 deg: "
+              f"median {out[key]['above_10deg']['median']:.3f}, max {out[key]['above_10deg']['max']:.3f}")
+    return out
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reference", default=os.path.join(HERE, "..", "..", "shared", "reference"))
@@ -128,6 +151,7 @@ def main():
               f"MC order 1: median {mc['median']:.2e}, max {mc['max']:.2e}, max |z| {mc['max_abs_z']:.1f} "
               f"({time.perf_counter() - start:.0f} s)")
     payload["multiple_scattering"] = multiple(args.reference)
+    payload["second_order"] = second_order(args.reference)
     write_json(os.path.join(RESULTS, "validate_disort.json"), payload)
     try:
         import matplotlib
