@@ -38,7 +38,6 @@ from ._sky import (
     to_units,
     UNITS,
 )
-from ._single import single_scattering_maps
 
 
 def stack_atmospheres(atmospheres) -> Atmosphere:
@@ -150,8 +149,7 @@ def _make_map_body(config, units):
         atmosphere = shared_atmosphere if stacked_atmosphere is None else checked(stacked_atmosphere)
         table, multiple = shared_table if stacked_atmosphere is None else precompute_tables(atmosphere, config)
         views = map_directions(config, atmosphere.bottom_radius_m.dtype)[2]
-        maps = single_scattering_maps(atmosphere, table, sun, views, altitude, config, multiple)
-        return to_units(maps.radiance, atmosphere, units)
+        return to_units(radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple), atmosphere, units)
 
     return body
 
@@ -216,7 +214,7 @@ def _make_image_body(config, units, projection, width, height, method, sun_disk)
             rad = radiance_for_views(atmosphere, table, sun, dirs, altitude, config, multiple)
         else:
             elevation, azimuth, views = map_directions(config, dtype)
-            sky = SkyMap(radiance=single_scattering_maps(atmosphere, table, sun, views, altitude, config, multiple).radiance,
+            sky = SkyMap(radiance=radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple),
                          elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun)
             rad = sample_sky_map(sky, dirs)
         if sun_disk:

@@ -112,9 +112,9 @@ def _sky_map(atmosphere, sun, altitude, config, units):
     altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
     elevation, azimuth, views = map_directions(config, atmosphere.bottom_radius_m.dtype)
     table, multiple = precompute_tables(atmosphere, config)
-    maps = single_scattering_maps(atmosphere, table, sun, views, altitude, config, multiple)
+    radiance = radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple)  # chunked
     return SkyMap(
-        radiance=to_units(maps.radiance, atmosphere, units),
+        radiance=to_units(radiance, atmosphere, units),
         elevation=elevation,
         azimuth=azimuth,
         wavelengths_nm=atmosphere.wavelengths_nm,
@@ -151,10 +151,14 @@ def radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple
     def one(view):
         return single_scattering_maps(atmosphere, table, sun, view, altitude, config, multiple).radiance
 
-    if config.ray_batch_size is None or flat.shape[0] <= config.ray_batch_size:
+    batch = config.ray_batch_size
+    if config.orders == 2:
+        # Each ray of the second order holds [samples, n_omega, 16 corners] lookups: fewer at once.
+        batch = min(batch or flat.shape[0], 256)
+    if batch is None or flat.shape[0] <= batch:
         out = jax.vmap(one)(flat)
     else:
-        out = jax.lax.map(one, flat, batch_size=config.ray_batch_size)
+        out = jax.lax.map(one, flat, batch_size=batch)
     return out.reshape(*shape, -1)
 
 

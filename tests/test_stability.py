@@ -1,0 +1,106 @@
+"""Hard cases stay finite, non-negative and differentiable; images have no seams."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import skyjax
+
+from helpers import views_from_zenith_azimuth
+
+EPS_RAD = 1e-4
+VIEWS = skyjax.direction(
+    jnp.array([0.0, 90.0, 180.0, 0.0, 90.0, 180.0, 45.0, 45.0]) * np.pi / 180,
+    jnp.array([0.0, EPS_RAD, -EPS_RAD, np.pi / 2, -np.pi / 2, 0.0, 0.3, -0.3]),
+)
+SMALL = skyjax.SkyConfig(shell_count=12)
+
+
+def _finite_nonnegative(x):
+    x = np.asarray(x)
+    return bool(np.all(np.isfinite(x)) and np.all(x >= 0))
+
+
+@pytest.mark.parametrize("sun_elevation", [90.0, 0.0, -0.25, -6.0, -12.0, -18.0])
+def test_sun_elevations_and_viewer_altitudes(sun_elevation):
+    atm = skyjax.Atmosphere.earth()
+    sun = skyjax.sun_direction(30.0, sun_elevation)
+
+    def total(a, altitude):
+        return jnp.sum(skyjax.radiance(a, sun, VIEWS, SMALL, altitude_m=altitude))
+
+    grad = jax.jit(jax.grad(total))
+    for altitude in [0.0, 10.0, 8_000.0, 60_000.0, 100_000.0, 1_000_000.0]:
+        assert _finite_nonnegative(skyjax.radiance(atm, sun, VIEWS, SMALL, altitude_m=altitude)), altitude
+        g = grad(atm, altitude)
+        assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g)), altitude
+
+
+@pytest.mark.parametrize(
+    "change",
+    [dict(aerosol_density=0.0), dict(aerosol_density=1e-6), dict(aerosol_density=10.0), dict(aerosol_density=100.0),
+     dict(rayleigh_scale_height_m=100.0, mie_scale_height_m=100.0), dict(rayleigh_scale_height_m=5e4, mie_scale_height_m=5e4),
+     dict(mie_g=0.0), dict(mie_g=0.99), dict(mie_g=-0.5), dict(ground_albedo=0.0), dict(ground_albedo=1.0)],
+)
+def test_extreme_parameters_with_multiple_scattering(change):
+    atm = skyjax.Atmosphere.earth(**change)
+    config = SMALL.replace(multiple_scattering="isotropic", multiple_scattering_shape=(6, 8),
+                           multiple_scattering_directions=8, multiple_scattering_shells=6)
+    for elevation in [45.0, -0.25, -6.0]:
+        sun = skyjax.sun_direction(0.0, elevation)
+        assert _finite_nonnegative(skyjax.radiance(atm, sun, VIEWS, config))
+        g = jax.grad(lambda a: jnp.sum(skyjax.radiance(a, sun, VIEWS, config)))(atm)
+        assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g)), (change, elevation)
+
+
+@pytest.mark.parametrize("config", [skyjax.SkyConfig(shell_count=2), skyjax.SkyConfig(shell_count=1000, map_shape=(4, 4)),
+                                    skyjax.SkyConfig(map_shape=(4, 4)), skyjax.SkyConfig(map_shape=(512, 1024), shell_count=8)])
+def test_tiny_and_huge_configurations(config):
+    sky = skyjax.sky_map(skyjax.Atmosphere.earth(), skyjax.sun_direction(0.0, 15.0), config)
+    assert sky.radiance.shape[:2] == config.map_shape
+    assert _finite_nonnegative(sky.radiance) and float(sky.radiance.max()) > 0
+
+
+def test_no_seam_across_the_horizon_from_altitude():
+    # From 2 km the ground's edge is 1.4 degrees below the horizon: across the geometric horizon
+    # the sky is smooth (neighbours 0.01 degree apart differ by < 1 %).
+    atm = skyjax.Atmosphere.earth()
+    elevation = np.deg2rad(np.linspace(-0.3, 0.3, 61))
+    views = skyjax.direction(jnp.full(elevation.shape, 1.0), jnp.asarray(elevation))
+    L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 10.0), views, altitude_m=2_000.0))
+    assert np.max(np.abs(L[1:] / L[:-1] - 1)) < 0.01
+
+
+def test_no_seam_when_the_viewer_crosses_a_shell():
+    # Shells are at fixed altitudes; moving the viewer through one must not jump the radiance.
+    config = skyjax.SkyConfig(shell_count=41, shell_placement="uniform")  # a shell every 1.5 km
+    atm = skyjax.Atmosphere.earth()
+    views = views_from_zenith_azimuth(np.array([0.0, 60.0, 89.0, 95.0]), np.array([0.0, 90.0, 180.0, 270.0]))
+    sun = skyjax.sun_direction(100.0, 20.0)
+    around = [skyjax.radiance(atm, sun, views, config, altitude_m=h) for h in (2_999.0, 3_000.0, 3_001.0)]
+    ratio = np.asarray(around[2]) / np.asarray(around[0])
+    assert np.max(np.abs(ratio - 1)) < 2e-3
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    aerosol=st.floats(0.0, 50.0),
+    rayleigh_height=st.floats(500.0, 40_000.0),
+    mie_height=st.floats(100.0, 20_000.0),
+    g=st.floats(-0.9, 0.95),
+    albedo=st.floats(0.0, 1.0),
+    sun_elevation=st.floats(-20.0, 90.0),
+    altitude=st.floats(0.0, 2e5),
+    shells=st.sampled_from([2, 7, 31]),
+    placement=st.sampled_from(["quadratic", "uniform", "exponential"]),
+)
+def test_random_valid_skies_are_finite_and_non_negative(aerosol, rayleigh_height, mie_height, g, albedo,
+                                                        sun_elevation, altitude, shells, placement):
+    atm = skyjax.Atmosphere.earth(aerosol_density=aerosol, rayleigh_scale_height_m=rayleigh_height,
+                                  mie_scale_height_m=mie_height, mie_g=g, ground_albedo=albedo)
+    config = skyjax.SkyConfig(shell_count=shells, shell_placement=placement)
+    L = skyjax.radiance(atm, skyjax.sun_direction(77.0, sun_elevation), VIEWS, config, altitude_m=altitude)
+    assert _finite_nonnegative(L)
