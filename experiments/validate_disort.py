@@ -121,12 +121,15 @@ def second_order(reference):
     high = m["view_elevation_deg"] >= 10
     out = {}
     default_shape = skyjax.SkyConfig().second_order_table_shape
-    for n, shape in [(6, default_shape), (15, default_shape), (36, default_shape), (64, default_shape),
-                     (64, (24, 64, 24, 16)), (128, default_shape)]:
-        config = skyjax.SkyConfig(orders=2, n_omega=n, second_order_table_shape=shape)
+    cases = [("fibonacci", 6, default_shape), ("fibonacci", 15, default_shape), ("fibonacci", 36, default_shape),
+             ("fibonacci", 64, default_shape), ("fibonacci", 64, (24, 64, 24, 16)), ("fibonacci", 128, default_shape),
+             ("gauss", 18, default_shape), ("gauss", 32, default_shape), ("gauss", 72, default_shape),
+             ("gauss", 128, default_shape), ("gauss", 72, (24, 64, 24, 16))]
+    for direction_set, n, shape in cases:
+        config = skyjax.SkyConfig(orders=2, n_omega=n, second_order_table_shape=shape, direction_set=direction_set)
         both = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=altitude))
         rel = (both - first) / m["order2_a000"] - 1
-        key = f"n_omega_{n}_table_{'x'.join(map(str, shape))}"
+        key = f"{direction_set}_n_omega_{n}_table_{'x'.join(map(str, shape))}"
         out[key] = {**_stats(rel), "above_10deg": _stats(rel[high])}
         print(f"second order {key}: median {out[key]['median']:.3f}, max {out[key]['max']:.3f}; above 10 deg: "
               f"median {out[key]['above_10deg']['median']:.3f}, max {out[key]['above_10deg']['max']:.3f}")

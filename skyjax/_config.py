@@ -32,7 +32,10 @@ class SkyConfig:
         transmittance_steps: quadrature segments per ray when building the transmittance table.
         orders: scattering orders computed exactly: 1 (single scattering) or 2 (the seed's second
             order through ``n_omega`` sampling directions and a single-scattering table).
-        n_omega: sampling directions of the second order (a Fibonacci lattice, equal weights).
+        n_omega: sampling directions of the second order.
+        direction_set: ``"fibonacci"`` (``n_omega`` equal-weight directions of a Fibonacci lattice)
+            or ``"gauss"`` (Gauss-Legendre in the zenith cosine times uniform azimuths, the nearest
+            ``2 k^2`` to ``n_omega``).
         second_order_table_shape: (altitudes, zenith cosines (even: half hit the ground), sun
             zenith cosines, view-sun cosines) of the single-scattering table the second order reads.
         second_order_shells: shells of the rays that fill that table.
@@ -58,6 +61,7 @@ class SkyConfig:
     transmittance_steps: int = 32
     orders: int = 1
     n_omega: int = 15
+    direction_set: str = "fibonacci"
     second_order_table_shape: tuple[int, int, int, int] = (16, 32, 16, 8)
     second_order_shells: int = 20
     second_order_species: str = "rayleigh_mie"
@@ -99,6 +103,8 @@ class SkyConfig:
         if self.orders > 2:
             raise NotImplementedError(f"SkyConfig.orders = {self.orders}: orders 1 and 2 are implemented")
         positive_int("n_omega", self.n_omega, 1)
+        if self.direction_set not in ("fibonacci", "gauss"):
+            raise ValueError(f"SkyConfig.direction_set must be 'fibonacci' or 'gauss', got {self.direction_set!r}")
         object.__setattr__(self, "second_order_table_shape", tuple(self.second_order_table_shape))
         shape = self.second_order_table_shape
         if len(shape) != 4 or any(not isinstance(n, int) or n < 2 for n in shape) or shape[1] % 2 or shape[1] < 4:

@@ -123,9 +123,29 @@ def lookup_single_scattering(sst: SingleScatteringTable, atmosphere, altitude_m,
     return jnp.sum(total * phases[..., None, :], axis=-1)
 
 
+def gauss_product_directions(count: int):
+    """A product rule on the sphere: Gauss-Legendre nodes in the polar cosine times ``2 k``
+    equally spaced azimuths, ``k = max(1, round(sqrt(count / 2)))`` (``2 k^2`` directions, exact for
+    polynomials of degree ``2 k - 1`` in the cosine and trigonometric ones of order ``< 2 k`` in
+    the azimuth). Returns directions ``[2 k^2, 3]`` and weights summing to 4 pi."""
+    k = max(1, int(round(np.sqrt(count / 2.0))))
+    mu, w_mu = np.polynomial.legendre.leggauss(k)
+    phi = (np.arange(2 * k) + 0.5) * np.pi / k
+    mu_g, phi_g = np.meshgrid(mu, phi, indexing="ij")
+    rho = np.sqrt(1.0 - mu_g**2)
+    dirs = np.stack([rho * np.cos(phi_g), rho * np.sin(phi_g), mu_g], axis=-1).reshape(-1, 3)
+    weights = (w_mu[:, None] * np.full(2 * k, np.pi / k)[None, :]).reshape(-1)
+    return dirs, weights
+
+
 def sampling_directions(config: SkyConfig):
-    """The ``n_omega`` sampling directions ``[n, 3]`` (local frame, z up) and weights ``[n]``."""
+    """The sampling directions ``[n, 3]`` and weights ``[n]`` summing to 4 pi:
+    ``config.direction_set`` ``"fibonacci"`` (``n_omega`` equal-weight directions, laid in the
+    local frame: z up, x toward the sun's azimuth) or ``"gauss"`` (:func:`gauss_product_directions`,
+    laid with its pole on the view direction)."""
     n = config.n_omega
+    if config.direction_set == "gauss":
+        return gauss_product_directions(n)
     return fibonacci_directions(n), np.full(n, 4.0 * np.pi / n)
 
 
@@ -140,10 +160,26 @@ def second_order_source(sst: SingleScatteringTable, atmosphere, altitude_m, mu_v
     sin_s = safe_sqrt((1.0 - mu_s) * (1.0 + mu_s))
     vx = jnp.clip(safe_divide(nu - mu_v * mu_s, sin_s), -1.0, 1.0)
     vy = safe_sqrt(1.0 - mu_v * mu_v - vx * vx)
-    nu_j = dirs[:, 0] * sin_s[..., None] + dirs[:, 2] * mu_s[..., None]  # omega_j . sun   [..., n]
-    cos_out = dirs[:, 0] * vx[..., None] + dirs[:, 1] * vy[..., None] + dirs[:, 2] * mu_v[..., None]
+    if config.direction_set == "gauss":
+        # The product rule is laid in a frame whose pole is the view direction, so its Gauss nodes
+        # in the polar cosine integrate the phase function's forward peak (a function of that
+        # cosine alone). Orthonormal frame of Duff et al. 2017 (|sign + z| >= 1: no singularity).
+        sign = jnp.where(mu_v >= 0, 1.0, -1.0)
+        a = -1.0 / (sign + mu_v)
+        b = vx * vy * a
+        e1 = jnp.stack([1.0 + sign * vx * vx * a, sign * b, -sign * vx], axis=-1)
+        e2 = jnp.stack([b, sign + vy * vy * a, -vy], axis=-1)
+        v = jnp.stack([vx, vy, mu_v], axis=-1)
+        omega = dirs[:, 0, None] * e1[..., None, :] + dirs[:, 1, None] * e2[..., None, :] + dirs[:, 2, None] * v[..., None, :]
+        mu_j = omega[..., 2]
+        nu_j = omega[..., 0] * sin_s[..., None] + omega[..., 2] * mu_s[..., None]
+        cos_out = jnp.broadcast_to(dirs[:, 2], nu_j.shape)
+    else:
+        mu_j = jnp.broadcast_to(dirs[:, 2], mu_v.shape + (dirs.shape[0],))
+        nu_j = dirs[:, 0] * sin_s[..., None] + dirs[:, 2] * mu_s[..., None]  # omega_j . sun   [..., n]
+        cos_out = dirs[:, 0] * vx[..., None] + dirs[:, 1] * vy[..., None] + dirs[:, 2] * mu_v[..., None]
     incoming = lookup_single_scattering(
-        sst, atmosphere, altitude_m[..., None], jnp.broadcast_to(dirs[:, 2], nu_j.shape), mu_s[..., None], nu_j
+        sst, atmosphere, altitude_m[..., None], mu_j, mu_s[..., None], jnp.clip(nu_j, -1.0, 1.0)
     )  # [..., n, L]
     phases = jnp.stack([rayleigh_phase(cos_out), mie_phase(atmosphere.mie_phase_function, cos_out, atmosphere.mie_g)], axis=-1)
     if config.second_order_species == "rayleigh":

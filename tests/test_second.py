@@ -76,3 +76,18 @@ def test_orders_beyond_two_and_mixed_modes_are_refused():
         skyjax.SkyConfig(orders=3)
     with pytest.raises(ValueError, match="multiple_scattering"):
         skyjax.SkyConfig(orders=2, multiple_scattering="isotropic")
+
+
+def test_direction_sets_integrate_the_sphere():
+    # Closed forms: int dOmega = 4 pi, int x^2 = 4 pi / 3, int z^4 = 4 pi / 5, int x^2 y^2 = 4 pi / 15.
+    from skyjax._second import sampling_directions
+
+    for config in [skyjax.SkyConfig(n_omega=32, direction_set="gauss"), skyjax.SkyConfig(n_omega=72, direction_set="gauss"),
+                   skyjax.SkyConfig(n_omega=4000)]:
+        d, w = sampling_directions(config)
+        x, y, z = d.T
+        tol = 1e-12 if config.direction_set == "gauss" else 2e-3  # Fibonacci: a quasi-Monte Carlo rule
+        assert np.sum(w) == pytest.approx(4 * np.pi, rel=1e-12)
+        assert np.sum(w * x**2) == pytest.approx(4 * np.pi / 3, rel=tol)
+        assert np.sum(w * z**4) == pytest.approx(4 * np.pi / 5, rel=tol)
+        assert np.sum(w * x**2 * y**2) == pytest.approx(4 * np.pi / 15, rel=tol)
