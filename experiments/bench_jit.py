@@ -129,6 +129,15 @@ def main(quick: bool = False):
         xs.append(n)
         ts.append(r["steady_median_s"])
     exponents["multiple-scattering directions"] = _exponent(xs, ts)
+    xs, ts = [], []
+    for n in ([6, 15] if quick else [6, 15, 36]):
+        config = SEED.replace(orders=2, n_omega=n)
+        r = record("scaling", f"second-order n_omega = {n}",
+                   time_jitted(lambda a, s: skyjax.sky_map(a, s, config).radiance, atm, sun2, repeats=3, warmup=1),
+                   axis="n_omega", value=n)
+        xs.append(n)
+        ts.append(r["steady_median_s"])
+    exponents["second-order n_omega"] = _exponent(xs, ts)
     out["scaling_exponents"] = exponents
     print("time ~ size^k:", {k: round(v, 2) for k, v in exponents.items()})
 

@@ -104,3 +104,38 @@ def test_random_valid_skies_are_finite_and_non_negative(aerosol, rayleigh_height
     config = skyjax.SkyConfig(shell_count=shells, shell_placement=placement)
     L = skyjax.radiance(atm, skyjax.sun_direction(77.0, sun_elevation), VIEWS, config, altitude_m=altitude)
     assert _finite_nonnegative(L)
+
+
+SECOND = skyjax.SkyConfig(orders=2, shell_count=8, n_omega=8, second_order_table_shape=(6, 8, 6, 4), second_order_shells=6)
+ISOTROPIC = SMALL.replace(multiple_scattering="isotropic", multiple_scattering_shape=(6, 8),
+                          multiple_scattering_directions=8, multiple_scattering_shells=6)
+
+
+@pytest.mark.parametrize("config", [SECOND, ISOTROPIC], ids=["second order", "isotropic"])
+def test_higher_orders_at_twilight_and_from_space(config):
+    atm = skyjax.Atmosphere.earth()
+
+    def total(a, el, altitude):
+        return jnp.sum(skyjax.radiance(a, skyjax.sun_direction(30.0, el), VIEWS, config, altitude_m=altitude))
+
+    grad = jax.jit(jax.grad(total))
+    for el in [0.0, -6.0, -18.0]:
+        for altitude in [10.0, 1_000_000.0]:
+            L = skyjax.radiance(atm, skyjax.sun_direction(30.0, el), VIEWS, config, altitude_m=altitude)
+            assert _finite_nonnegative(L), (el, altitude)
+            g = grad(atm, el, altitude)
+            assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g)), (el, altitude)
+
+
+@pytest.mark.parametrize("config", [SECOND, ISOTROPIC], ids=["second order", "isotropic"])
+def test_higher_orders_float32_agrees_with_float64(config):
+    # Same tolerance as single scattering (1e-4 relative): the tables add interpolation, not
+    # cancellation.
+    views = views_from_zenith_azimuth(np.array([0.0, 45.0, 85.0, 120.0])[:, None], np.array([0.0, 90.0, 180.0])[None, :])
+    out = {}
+    for x64 in (False, True):
+        with jax.enable_x64(x64):
+            atm = skyjax.Atmosphere.earth()
+            out[x64] = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 20.0), views, config), dtype=np.float64)
+    rel = np.abs(out[False] / out[True] - 1)
+    assert rel.max() < 1e-4, rel.max()
