@@ -29,6 +29,7 @@ from ._sky import (
     TRACE_COUNTS,
     SkyMap,
     canonical_atmosphere,
+    check_types,
     concrete,
     map_directions,
     precompute_tables,
@@ -36,7 +37,6 @@ from ._sky import (
     sample_sky_map,
     sun_transmittance_pure,
     to_units,
-    UNITS,
 )
 
 
@@ -56,12 +56,7 @@ def _is_stacked(atmosphere: Atmosphere) -> bool:
 
 
 def _prepare(atmosphere, sun_directions, altitude_m, config, units):
-    if not isinstance(atmosphere, Atmosphere):
-        raise TypeError(f"atmosphere must be a skyjax.Atmosphere, got {type(atmosphere).__name__}")
-    if not isinstance(config, SkyConfig):
-        raise TypeError(f"config must be a skyjax.SkyConfig, got {type(config).__name__}")
-    if units not in UNITS:
-        raise ValueError(f"units must be one of {UNITS}, got {units!r}")
+    check_types(atmosphere, config, units)
     atmosphere = canonical_atmosphere(atmosphere)
     dtype = atmosphere.bottom_radius_m.dtype
     suns = jnp.asarray(sun_directions, dtype=dtype)

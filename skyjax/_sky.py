@@ -43,13 +43,18 @@ class SkyMap(eqx.Module):
     units: str = eqx.field(static=True, default="relative")
 
 
-def _check_inputs(atmosphere, sun_direction, altitude_m, config, units):
+def check_types(atmosphere, config, units):
+    """Refuse arguments of the wrong kind, naming them."""
     if not isinstance(atmosphere, Atmosphere):
         raise TypeError(f"atmosphere must be a skyjax.Atmosphere, got {type(atmosphere).__name__}")
     if not isinstance(config, SkyConfig):
         raise TypeError(f"config must be a skyjax.SkyConfig, got {type(config).__name__}")
     if units not in UNITS:
         raise ValueError(f"units must be one of {UNITS}, got {units!r}")
+
+
+def _check_inputs(atmosphere, sun_direction, altitude_m, config, units):
+    check_types(atmosphere, config, units)
     dtype = atmosphere.bottom_radius_m.dtype
     sun = jnp.asarray(sun_direction, dtype=dtype)
     atmosphere = canonical_atmosphere(atmosphere)
