@@ -139,3 +139,34 @@ def test_higher_orders_float32_agrees_with_float64(config):
             out[x64] = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 20.0), views, config), dtype=np.float64)
     rel = np.abs(out[False] / out[True] - 1)
     assert rel.max() < 1e-4, rel.max()
+
+
+def test_float32_agrees_with_float64_over_the_hard_grid():
+    # Sun from 90 to -18 degrees, viewers from the ground to 1000 km, views at the horizon and
+    # +-1e-4 rad around it: measured 1.6e-4 relative at most (median 2e-7) wherever the radiance
+    # is above 1e-7 of the grid's maximum; below that, absolute agreement to 1e-7 of the maximum.
+    out = {}
+    for x64 in (False, True):
+        with jax.enable_x64(x64):
+            atm = skyjax.Atmosphere.earth()
+            out[x64] = np.array([
+                np.asarray(skyjax.radiance(atm, skyjax.sun_direction(30.0, el), VIEWS, SMALL, altitude_m=alt), dtype=np.float64)
+                for el in (90.0, 0.0, -0.25, -6.0, -12.0, -18.0)
+                for alt in (0.0, 10.0, 8_000.0, 60_000.0, 100_000.0, 1_000_000.0)
+            ])
+    lo, hi = out[False], out[True]
+    big = hi > 1e-7 * hi.max()
+    assert np.max(np.abs(lo[big] / hi[big] - 1)) < 1e-3
+    assert np.max(np.abs(lo - hi)[~big]) < 1e-7 * hi.max()
+
+
+def test_from_space_the_limb_is_bright_and_empty_space_dark():
+    atm = skyjax.Atmosphere.earth()
+    R, h0 = 6.36e6, 1.0e6
+    r0 = R + h0
+    mu_limb = -np.sqrt(1.0 - ((R + 20_000.0) / r0) ** 2)  # grazing 20 km above the ground
+    views = jnp.array([[0.0, np.sqrt(1 - mu_limb**2), mu_limb], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 20.0), views, SMALL, altitude_m=h0))
+    limb, nadir, space = L
+    assert np.all(space == 0.0)
+    assert np.all(limb > 3 * nadir) and np.all(nadir > 0)
