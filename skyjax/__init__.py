@@ -18,6 +18,7 @@ from ._batch import (
     sky_map_batch as sky_map_batch,
     stack_atmospheres as stack_atmospheres,
 )
+from ._camera import PinholeCamera as PinholeCamera
 from ._colour import (
     linear_srgb_from_spectrum as linear_srgb_from_spectrum,
     linear_srgb_from_xyz as linear_srgb_from_xyz,
@@ -38,6 +39,7 @@ from ._phase import (
     rayleigh_phase as rayleigh_phase,
 )
 from ._single import ScatteringMaps as ScatteringMaps
+from ._solar import solar_position as solar_position
 from ._sky import (
     SkyMap as SkyMap,
     radiance as radiance,

@@ -103,14 +103,21 @@ def render_image(
     method: str = "pixel",
     sun_disk: bool = False,
     units: str = "relative",
+    camera=None,
 ) -> SkyImage:
     """Render a sky image.
 
     ``method="pixel"`` computes every pixel's ray (exact); ``"map"`` interpolates the sky map of
     ``config`` (fast; its elevation range should cover the image's). ``sun_disk`` adds the direct
-    beam as a uniform disk.
+    beam as a uniform disk. A :class:`~skyjax.PinholeCamera` as ``camera`` replaces the projection
+    (and its width and height).
     """
-    dirs, mask = projection_directions(projection, width, height)
+    if camera is not None:
+        dirs, mask = camera.directions()
+        pixel_rad = 2.0 * jnp.tan(jnp.deg2rad(camera.fov_deg) / 2.0) / camera.width
+    else:
+        dirs, mask = projection_directions(projection, width, height)
+        pixel_rad = np.pi / height  # angular size of a pixel in both projections
     if method == "pixel":
         rad = radiance(atmosphere, sun_direction, dirs, config, altitude_m=altitude_m, units=units)
     elif method == "map":
@@ -118,7 +125,6 @@ def render_image(
     else:
         raise ValueError(f"method must be 'pixel' or 'map', got {method!r}")
     if sun_disk:
-        pixel_rad = np.pi / height  # angular size of a pixel in both projections
         disk = sun_disk_radiance(atmosphere, sun_direction, dirs, config, altitude_m=altitude_m,
                                  min_angular_radius_rad=0.75 * pixel_rad)
         if units == "absolute":
