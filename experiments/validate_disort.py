@@ -47,16 +47,33 @@ def _stats(rel):
     return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
 
 
+MC_FILE = ("montecarlo", "mc_b_rayleigh_mie_top6420km_h10m_sun+10.npz")
+
+
+def _disort_case(reference, name, aerosol, **overrides):
+    """A DISORT file, the matching plane-parallel atmosphere (planet 1e10 m) and its view grid."""
+    d = np.load(os.path.join(reference, "disort", f"{name}.npz"))
+    atm = skyjax.Atmosphere.earth(d["wavelength_nm"], bottom_radius_m=1e10, top_radius_m=1e10 + 1e5,
+                                  aerosol_density=aerosol, **overrides)
+    vz = np.deg2rad(d["view_zenith_deg"])[:, None]
+    ra = np.deg2rad(d["rel_azimuth_deg"])[None, :]
+    views = skyjax.direction(jnp.asarray(ra + 0 * vz), jnp.asarray(np.pi / 2 - vz + 0 * ra))
+    return d, atm, views
+
+
+def _mc_case(reference):
+    """The Monte Carlo file, its sun direction and its view directions."""
+    m = np.load(os.path.join(reference, *MC_FILE))
+    sun = skyjax.sun_direction(0.0, float(m["sun_elevation_deg"]))
+    views = skyjax.direction(jnp.deg2rad(m["view_rel_azimuth_deg"]), jnp.deg2rad(m["view_elevation_deg"]))
+    return m, sun, views
+
+
 def disort(reference, config):
     out = {}
     curves = {}
     for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
-        d = np.load(os.path.join(reference, "disort", f"{name}.npz"))
-        atm = skyjax.Atmosphere.earth(d["wavelength_nm"], bottom_radius_m=1e10, top_radius_m=1e10 + 1e5,
-                                      aerosol_density=aerosol)
-        vz = np.deg2rad(d["view_zenith_deg"])[:, None]
-        ra = np.deg2rad(d["rel_azimuth_deg"])[None, :]
-        views = skyjax.direction(jnp.asarray(ra + 0 * vz), jnp.asarray(np.pi / 2 - vz + 0 * ra))
+        d, atm, views = _disort_case(reference, name, aerosol)
         for i, sz in enumerate(d["sun_zenith_deg"]):
             sun = skyjax.sun_direction(0.0, 90.0 - sz)
             L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=0.0))
@@ -67,10 +84,8 @@ def disort(reference, config):
 
 
 def monte_carlo(reference, config):
-    m = np.load(os.path.join(reference, "montecarlo", "mc_b_rayleigh_mie_top6420km_h10m_sun+10.npz"))
+    m, sun, views = _mc_case(reference)
     atm = skyjax.Atmosphere.earth(m["wavelengths_nm"])
-    sun = skyjax.sun_direction(0.0, float(m["sun_elevation_deg"]))
-    views = skyjax.direction(jnp.deg2rad(m["view_rel_azimuth_deg"]), jnp.deg2rad(m["view_elevation_deg"]))
     L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=float(m["viewer_altitude_m"])))
     rel = L / m["order1_a000"] - 1
     z = (L - m["order1_a000"]) / m["order1_a000_se"]
@@ -84,21 +99,14 @@ def multiple(reference):
     config = skyjax.SkyConfig(multiple_scattering="isotropic")
     out = {"config": config.to_dict()}
     for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
-        d = np.load(os.path.join(reference, "disort", f"{name}.npz"))
-        atm = skyjax.Atmosphere.earth(d["wavelength_nm"], bottom_radius_m=1e10, top_radius_m=1e10 + 1e5,
-                                      aerosol_density=aerosol, ground_albedo=0.0)
-        vz = np.deg2rad(d["view_zenith_deg"])[:, None]
-        ra = np.deg2rad(d["rel_azimuth_deg"])[None, :]
-        views = skyjax.direction(jnp.asarray(ra + 0 * vz), jnp.asarray(np.pi / 2 - vz + 0 * ra))
+        d, atm, views = _disort_case(reference, name, aerosol, ground_albedo=0.0)
         for i, sz in enumerate(d["sun_zenith_deg"]):
             sun = skyjax.sun_direction(0.0, 90.0 - sz)
             L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=0.0))
             single = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=0.0))
             ref = d["radiance"][:, i].transpose(1, 2, 0)
             out[f"disort_{name}_sun_zenith_{sz:g}"] = {**_stats(L / ref - 1), "single_scattering_only": _stats(single / ref - 1)}
-    m = np.load(os.path.join(reference, "montecarlo", "mc_b_rayleigh_mie_top6420km_h10m_sun+10.npz"))
-    sun = skyjax.sun_direction(0.0, float(m["sun_elevation_deg"]))
-    views = skyjax.direction(jnp.deg2rad(m["view_rel_azimuth_deg"]), jnp.deg2rad(m["view_elevation_deg"]))
+    m, sun, views = _mc_case(reference)
     for albedo, key in [(0.0, "a000"), (0.3, "a030")]:
         atm = skyjax.Atmosphere.earth(m["wavelengths_nm"], ground_albedo=albedo)
         L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=float(m["viewer_altitude_m"])))
@@ -112,10 +120,8 @@ def multiple(reference):
 
 def second_order(reference):
     """The second order against the Monte Carlo's order-2 tally, for several n_omega and tables."""
-    m = np.load(os.path.join(reference, "montecarlo", "mc_b_rayleigh_mie_top6420km_h10m_sun+10.npz"))
+    m, sun, views = _mc_case(reference)
     atm = skyjax.Atmosphere.earth(m["wavelengths_nm"], ground_albedo=0.0)
-    sun = skyjax.sun_direction(0.0, float(m["sun_elevation_deg"]))
-    views = skyjax.direction(jnp.deg2rad(m["view_rel_azimuth_deg"]), jnp.deg2rad(m["view_elevation_deg"]))
     altitude = float(m["viewer_altitude_m"])
     first = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=altitude))
     high = m["view_elevation_deg"] >= 10

@@ -28,6 +28,7 @@ import numpy as np
 
 from ._atmosphere import scattering_per_species
 from ._config import SkyConfig
+from ._safe import safe_sqrt
 from ._single import ground_irradiance, trace_rays
 from ._transmittance import TransmittanceTable
 
@@ -77,7 +78,7 @@ def isotropic_multiple_scattering_table(atmosphere, table: TransmittanceTable, c
 def lookup_multiple_scattering(ms: MultipleScatteringTable, atmosphere, altitude_m, mu_s):
     """Bilinear lookup of ``psi`` ``[..., L]`` at altitudes [m] and sun zenith cosines ``[...]``."""
     n_h, n_mus = ms.psi.shape[:2]
-    x = jnp.sqrt(jnp.clip(altitude_m / atmosphere.top_altitude_m, 0.0, 1.0) + 1e-30)
+    x = safe_sqrt(jnp.clip(altitude_m / atmosphere.top_altitude_m, 0.0, 1.0))
     u = jnp.clip(x * (n_h - 1), 0.0, n_h - 1)
     v = jnp.clip((mu_s + 1.0) * 0.5 * (n_mus - 1), 0.0, n_mus - 1)
     i0 = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, n_h - 2)

@@ -98,7 +98,7 @@ def lookup_single_scattering(sst: SingleScatteringTable, atmosphere, altitude_m,
     u_mu = jnp.where(ground, (mu + 1.0) / (mu_h - _HORIZON_GAP + 1.0),
                      (mu - mu_h - _HORIZON_GAP) / (1.0 - mu_h - _HORIZON_GAP))
     coords = [
-        jnp.sqrt(jnp.clip(altitude_m / top, 0.0, 1.0) + 1e-30) * (n_h - 1),
+        safe_sqrt(jnp.clip(altitude_m / top, 0.0, 1.0)) * (n_h - 1),
         jnp.clip(u_mu, 0.0, 1.0) * (half - 1),
         jnp.clip((mu_s - MU_S_MIN) / (1.0 - MU_S_MIN), 0.0, 1.0) * (n_mus - 1),
         jnp.clip((nu + 1.0) * 0.5, 0.0, 1.0) * (n_nu - 1),

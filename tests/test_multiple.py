@@ -37,8 +37,8 @@ def test_against_disort_all_orders(x64):
 
 @pytest.mark.parametrize("albedo, key, median_bound, max_bound", [(0.0, "a000", 0.04, 0.12), (0.3, "a030", 0.07, 0.25)])
 def test_against_spherical_monte_carlo(x64, albedo, key, median_bound, max_bound):
-    # Sun at 10 degrees, horizon views: the hardest case for an isotropic approximation. Measured:
-    # black ground 2.8 % median, 9.8 % max; albedo 0.3: 5.3 % median, 20 % max.
+    # Sun at 10 degrees, horizon views: the hardest case for an isotropic approximation. Measured
+    # with the default table: black ground 3.2 % median, 10.7 % max; albedo 0.3: 5.3 % median, 20 % max.
     d = np.load(DATA)
     atm = skyjax.Atmosphere.earth(d["mc_wavelengths_nm"], ground_albedo=albedo)
     views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
