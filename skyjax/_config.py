@@ -30,17 +30,21 @@ class SkyConfig:
             ``"exponential"`` (equal steps of Rayleigh density).
         transmittance_shape: (altitudes, zenith cosines) of the transmittance table.
         transmittance_steps: quadrature segments per ray when building the transmittance table.
-        orders: scattering orders computed exactly: 1 (single scattering) or 2 (the seed's second
-            order through ``n_omega`` sampling directions and a single-scattering table).
+        orders: scattering orders computed exactly (an order counts each scattering and each
+            ground reflection): 1 (single scattering, black ground), 2 (the seed's second order:
+            ``n_omega`` sampling directions over a single-scattering table) or any N > 2 (each
+            order's table feeding the next, :mod:`skyjax._orders`); from 2 on, the ground is
+            Lambertian with ``Atmosphere.ground_albedo``.
         n_omega: sampling directions of the second order.
         direction_set: ``"fibonacci"`` (``n_omega`` equal-weight directions of a Fibonacci lattice)
             or ``"gauss"`` (Gauss-Legendre in the zenith cosine times uniform azimuths, the nearest
             ``2 k^2`` to ``n_omega``).
         second_order_table_shape: (altitudes, zenith cosines (even: half hit the ground), sun
-            zenith cosines, view-sun cosines) of the single-scattering table the second order reads.
-        second_order_shells: shells of the rays that fill that table.
-        second_order_species: ``"rayleigh_mie"`` (both scatter at the second event) or
-            ``"rayleigh"`` (only molecules, as in the paper).
+            zenith cosines, view-sun cosines) of the single-scattering table the second order reads,
+            and of every order's tables when ``orders > 2``.
+        second_order_shells: shells of the rays that fill those tables.
+        second_order_species: ``"rayleigh_mie"`` (both scatter at every event after the first)
+            or ``"rayleigh"`` (only molecules, as in the paper's second order).
         second_order_ray_batch: view rays per chunk of second-order lookups (bounds memory).
         multiple_scattering: ``"none"`` (single scattering, black ground) or ``"isotropic"`` (all
             orders >= 2 from an isotropic multiple-scattering table summed as a geometric series,
@@ -100,8 +104,6 @@ class SkyConfig:
         positive_int("transmittance_shape[1]", self.transmittance_shape[1], 2)
         positive_int("transmittance_steps", self.transmittance_steps, 1)
         positive_int("orders", self.orders, 1)
-        if self.orders > 2:
-            raise NotImplementedError(f"SkyConfig.orders = {self.orders}: orders 1 and 2 are implemented")
         positive_int("n_omega", self.n_omega, 1)
         if self.direction_set not in ("fibonacci", "gauss"):
             raise ValueError(f"SkyConfig.direction_set must be 'fibonacci' or 'gauss', got {self.direction_set!r}")
@@ -122,8 +124,8 @@ class SkyConfig:
         positive_int("multiple_scattering_shape[1]", self.multiple_scattering_shape[1], 2)
         positive_int("multiple_scattering_directions", self.multiple_scattering_directions, 2)
         positive_int("multiple_scattering_shells", self.multiple_scattering_shells, 2)
-        if self.orders == 2 and self.multiple_scattering != "none":
-            raise ValueError("SkyConfig: orders=2 computes the second order exactly; combine it with multiple_scattering='none'")
+        if self.orders >= 2 and self.multiple_scattering != "none":
+            raise ValueError("SkyConfig: orders >= 2 computes those orders exactly; combine them with multiple_scattering='none'")
         if self.ray_batch_size is not None:
             positive_int("ray_batch_size", self.ray_batch_size, 1)
 

@@ -183,16 +183,17 @@ def single_scattering_maps(
 ) -> ScatteringMaps:
     """All scattering maps for view directions ``[..., 3]`` (ENU unit vectors).
 
-    ``higher_orders``: None (single scattering); a
+    ``higher_orders``: None (single scattering, black ground); a
     :class:`~skyjax._multiple.MultipleScatteringTable` (the scattering maps also hold the isotropic
     multiple-scattering source of every segment, and a Lambertian ground reflects direct sun and
-    multiply scattered skylight at the end of the rays that hit it); or a
-    :class:`~skyjax._second.SingleScatteringTable` (the maps also hold the second order).
+    multiply scattered skylight at the end of the rays that hit it); or
+    :class:`~skyjax._orders.OrderTables` (the maps also hold orders 2..N, and the ground reflects
+    the direct sun and orders 1..N-1 of the skylight).
     """
-    from ._second import SingleScatteringTable
+    from ._multiple import MultipleScatteringTable
 
-    second = higher_orders if isinstance(higher_orders, SingleScatteringTable) else None
-    multiple = None if second is not None else higher_orders
+    multiple = higher_orders if isinstance(higher_orders, MultipleScatteringTable) else None
+    orders = None if multiple is not None else higher_orders
     rays = trace_rays(atmosphere, table, sun_direction, view_directions, viewer_altitude_m, config)
     nu = jnp.clip(jnp.sum(view_directions * jnp.asarray(sun_direction), axis=-1), -1.0, 1.0)
     phases = jnp.stack([rayleigh_phase(nu), mie_phase(atmosphere.mie_phase_function, nu, atmosphere.mie_g)], axis=-1)
@@ -205,8 +206,8 @@ def single_scattering_maps(
         psi = lookup_multiple_scattering(multiple, atmosphere, rays.samples.altitude_m, rays.mu_s)  # [..., S, L]
         mean_psi = 0.5 * (psi[..., :-1, :] + psi[..., 1:, :])
         scattering = scattering + mean_psi * jnp.sum(rays.view_segments * beta, axis=-1)
-    if second is not None:
-        scattering = scattering + _second_order_segments(atmosphere, second, rays, view_directions, sun_direction,
+    if orders is not None:
+        scattering = scattering + _higher_order_segments(atmosphere, orders, rays, view_directions, sun_direction,
                                                          viewer_altitude_m, config)
     scattering = jnp.concatenate([scattering, jnp.zeros_like(scattering[..., :1, :])], axis=-2)
     radiance = jnp.sum(scattering, axis=-2)
@@ -215,6 +216,11 @@ def single_scattering_maps(
         # isotropic multiple-scattering radiance psi giving E_sky = pi psi at the ground.
         ground = ground_irradiance(rays) / jnp.pi + jnp.where(rays.samples.hits_ground[..., None], psi[..., -1, :], 0.0)
         radiance = radiance + atmosphere.ground_albedo * ground * jnp.exp(-rays.tau_view[..., -1, :])
+    if orders is not None:
+        from ._orders import ground_reflection
+
+        direct = atmosphere.ground_albedo / jnp.pi * ground_irradiance(rays) * jnp.exp(-rays.tau_view[..., -1, :])
+        radiance = radiance + direct + ground_reflection(rays, orders.ground, atmosphere)
 
     return ScatteringMaps(
         samples=rays.samples,
@@ -228,24 +234,30 @@ def single_scattering_maps(
     )
 
 
-def _second_order_segments(atmosphere, second, rays: RayIntegrals, view_directions, sun_direction, viewer_altitude_m, config):
-    """Second-order radiance scattered toward the viewer by each segment ``[..., S-1, L]``."""
-    from ._second import second_order_source
+def _higher_order_segments(atmosphere, orders, rays: RayIntegrals, view_directions, sun_direction, viewer_altitude_m, config):
+    """Radiance of orders 2..N scattered toward the viewer by each segment ``[..., S-1, L]``:
+    order 2 through the seed's ``n_omega`` directions at every sample, orders 3..N from one lookup
+    of their summed source table (:class:`~skyjax._orders.OrderTables`)."""
+    from ._orders import ray_zenith_cosines
+    from ._second import lookup_direction_table, second_order_source
 
     R = atmosphere.bottom_radius_m
     sun = jnp.asarray(sun_direction)
     batch = rays.samples.distance_m.shape[:-1]
     views = jnp.broadcast_to(view_directions, batch + (3,))
     nu = jnp.broadcast_to(jnp.clip(jnp.sum(views * sun, axis=-1), -1.0, 1.0)[..., None], rays.mu_s.shape)
-    t, h = rays.samples.distance_m, rays.samples.altitude_m
-    r0 = R + jnp.broadcast_to(jnp.asarray(viewer_altitude_m, dtype=t.dtype), batch)[..., None]
-    mu_v = jnp.clip((r0 * views[..., 2:3] + t) / (R + h), -1.0, 1.0)  # view zenith cosine at each sample
+    h = rays.samples.altitude_m
+    r0 = R + jnp.broadcast_to(jnp.asarray(viewer_altitude_m, dtype=h.dtype), batch)[..., None]
+    mu_v = ray_zenith_cosines(rays, views[..., 2], r0, R)  # view zenith cosine at each sample
 
     # The lookups are large ([rays, samples, directions, 16 corners]): do them in chunks of rays.
     flat = [x.reshape(-1, x.shape[-1]) for x in (h, mu_v, rays.mu_s, nu)]
     chunk = min(config.second_order_ray_batch, flat[0].shape[0])
-    q = jax.lax.map(lambda a: second_order_source(second, atmosphere, *a, config), tuple(flat), batch_size=chunk)
+    q = jax.lax.map(lambda a: second_order_source(orders.single, atmosphere, *a, config, per_sample=True), tuple(flat),
+                    batch_size=chunk)
     q = q.reshape(batch + q.shape[1:])  # [..., S, L, 2]
+    if orders.source is not None:
+        q = q + lookup_direction_table(orders.source, atmosphere, h, mu_v, rays.mu_s, nu)
     mean_q = 0.5 * (q[..., :-1, :, :] + q[..., 1:, :, :])
     beta = scattering_per_species(atmosphere).T
     return jnp.sum(rays.view_segments * beta * mean_q, axis=-1)

@@ -92,17 +92,18 @@ def canonical_atmosphere(atmosphere: Atmosphere) -> Atmosphere:
 
 
 def precompute_tables(atmosphere, config: SkyConfig):
-    """The tables a configuration needs: the transmittance table, and the multiple-scattering
-    table when ``config.multiple_scattering == "isotropic"`` (else None)."""
+    """The tables a configuration needs: the transmittance table, and the isotropic
+    multiple-scattering table (``config.multiple_scattering == "isotropic"``) or the tables of
+    orders 2..N (``config.orders >= 2``), else None."""
     table = transmittance_table(atmosphere, config)
     if config.multiple_scattering == "isotropic":
         from ._multiple import isotropic_multiple_scattering_table
 
         return table, isotropic_multiple_scattering_table(atmosphere, table, config)
-    if config.orders == 2:
-        from ._second import single_scattering_table
+    if config.orders >= 2:
+        from ._orders import order_tables
 
-        return table, single_scattering_table(atmosphere, table, config)
+        return table, order_tables(atmosphere, table, config)
     return table, None
 
 
@@ -157,7 +158,7 @@ def radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple
         return single_scattering_maps(atmosphere, table, sun, view, altitude, config, multiple).radiance
 
     batch = config.ray_batch_size
-    if config.orders == 2:
+    if config.orders >= 2:
         # Each ray of the second order holds [samples, n_omega, 16 corners] lookups: fewer at once.
         batch = min(batch or flat.shape[0], 256)
     if batch is None or flat.shape[0] <= batch:

@@ -66,8 +66,8 @@ def test_invalid_config_is_refused():
         skyjax.SkyConfig(shell_count=1)
     with pytest.raises(ValueError, match="elevation_range_deg"):
         skyjax.SkyConfig(elevation_range_deg=(10, 5))
-    with pytest.raises(NotImplementedError, match="orders"):
-        skyjax.SkyConfig(orders=3)
+    with pytest.raises(ValueError, match="orders"):
+        skyjax.SkyConfig(orders=0)
     assert hash(skyjax.SkyConfig()) == hash(skyjax.SkyConfig())
 
 

@@ -17,9 +17,9 @@ DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_refe
 
 
 def test_second_order_matches_the_monte_carlo_order_two_tally(x64):
-    # Order 2 = (orders 1 + 2) - (order 1). With 64 directions and a 24 x 64 x 24 x 16 table the
-    # measured error is 1.3 % in median and below 7 % above 10 degrees of elevation (the horizon
-    # toward the sun, where the aerosol's forward peak meets 64 directions, reaches 36 %).
+    # Order 2 = (orders 1 + 2) - (order 1). With 64 directions (turned from sample to sample) and a
+    # 24 x 64 x 24 x 16 table the measured error is 1.0 % in median and 10.9 % at most above 10
+    # degrees of elevation (the aerosol's forward peak, sampled by 64 directions).
     d = np.load(DATA)
     atm = skyjax.Atmosphere.earth(d["mc_wavelengths_nm"], ground_albedo=0.0)
     views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
@@ -29,7 +29,7 @@ def test_second_order_matches_the_monte_carlo_order_two_tally(x64):
     both = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=10.0))
     errors = np.abs((both - first) / d["mc_order2_a000"] - 1)
     high = d["mc_view_elevation_deg"] >= 10
-    assert np.median(errors) < 0.025 and errors[high].max() < 0.10, (np.median(errors), errors[high].max())
+    assert np.median(errors) < 0.02 and errors[high].max() < 0.13, (np.median(errors), errors[high].max())
 
 
 def test_second_order_grows_as_the_square_of_the_coefficients(x64):
@@ -71,11 +71,11 @@ def test_second_order_gradients_are_finite(x64):
     assert all(np.all(np.isfinite(np.asarray(g))) for g in jax.tree_util.tree_leaves(grads))
 
 
-def test_orders_beyond_two_and_mixed_modes_are_refused():
-    with pytest.raises(NotImplementedError, match="orders"):
-        skyjax.SkyConfig(orders=3)
+def test_exact_orders_and_the_isotropic_treatment_are_not_mixed():
     with pytest.raises(ValueError, match="multiple_scattering"):
         skyjax.SkyConfig(orders=2, multiple_scattering="isotropic")
+    with pytest.raises(ValueError, match="multiple_scattering"):
+        skyjax.SkyConfig(orders=4, multiple_scattering="isotropic")
 
 
 def test_direction_sets_integrate_the_sphere():
