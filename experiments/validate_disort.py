@@ -7,7 +7,8 @@
   multiple-scattering approximation against its all-orders radiance.
 - The spherical Monte Carlo (sun at 10 deg, horizon views): its order-1 tally for single
   scattering (black ground); its order-2 tally for the second order (n_omega 6 to 128); its
-  all-orders radiance, black ground and albedo 0.3, for the approximation.
+  all-orders radiance, black ground and albedo 0.3, for the approximation and the exact orders.
+- Exact orders 1..N against both all-orders references, and the sky's convergence with N.
 
 Single scattering for the default configuration and a fine one. Writes
 experiments/results/validate_disort.json and validate_disort.png (single scattering's relative
@@ -19,6 +20,7 @@ error against view zenith).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -142,10 +144,74 @@ def second_order(reference):
     return out
 
 
+ORDER_CONFIGS = {
+    "orders 5, n_omega 32": skyjax.SkyConfig(orders=5, n_omega=32),
+    "orders 6, n_omega 64": skyjax.SkyConfig(orders=6, n_omega=64),
+}
+
+
+def exact_orders(reference):
+    """Exact orders 1..N against DISORT's and the Monte Carlo's all-orders radiance, and the
+    convergence of the sky with N for a clear and a hazy (8x aerosol) atmosphere.
+
+    DISORT on every 5 deg of view zenith and 10 deg of azimuth (342 views per sun); the bound
+    cases (sun zenith <= 60, view zenith <= 80) reported apart from all four suns and 0-85 deg."""
+    out = {}
+    for label, config in ORDER_CONFIGS.items():
+        start = time.perf_counter()
+        res = {"config": config.to_dict()}
+        bound, every = [], []
+        for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
+            d, atm, views = _disort_case(reference, name, aerosol, ground_albedo=0.0)
+            views = views[::5, ::5]
+            vz = d["view_zenith_deg"][::5]
+            for i, sz in enumerate(d["sun_zenith_deg"]):
+                L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 90.0 - sz), views, config, altitude_m=0.0))
+                rel = L / d["radiance"][:, i, ::5, ::5].transpose(1, 2, 0) - 1
+                res[f"disort_{name}_sun_zenith_{sz:g}"] = _stats(rel)
+                every.append(np.abs(rel).ravel())
+                if sz <= 60:
+                    bound.append(np.abs(rel[vz <= 80]).ravel())
+        res["disort_bound_cases"] = _stats(np.concatenate(bound))
+        res["disort_all_cases"] = _stats(np.concatenate(every))
+        m, sun, views = _mc_case(reference)
+        for albedo, key in [(0.0, "a000"), (0.3, "a030")]:
+            atm = skyjax.Atmosphere.earth(m["wavelengths_nm"], ground_albedo=albedo)
+            L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=float(m["viewer_altitude_m"])))
+            rel = L / m[f"radiance_{key}"] - 1
+            above = m["view_elevation_deg"] >= 1
+            res[f"montecarlo_{key}"] = {**_stats(rel), "above_1deg": _stats(rel[above])}
+        out[label] = res
+        print(f"exact {label}: DISORT bound cases {res['disort_bound_cases']}, all {res['disort_all_cases']}; "
+              f"MC a000 {res['montecarlo_a000']}, a030 {res['montecarlo_a030']} ({time.perf_counter() - start:.0f} s)", flush=True)
+
+    m, sun, views = _mc_case(reference)
+    convergence = {}
+    for name, atm in [("clear", skyjax.Atmosphere.earth(m["wavelengths_nm"], ground_albedo=0.3)),
+                      ("hazy (8x aerosol)", skyjax.Atmosphere.hazy(m["wavelengths_nm"], ground_albedo=0.3))]:
+        skies = {n: np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(orders=n, n_omega=32), altitude_m=10.0))
+                 for n in range(1, 9)}
+        convergence[name] = {str(n): _stats(skies[n] / skies[8] - 1) for n in range(1, 8)}
+        print(f"convergence {name}: median |L_N / L_8 - 1| = "
+              + ", ".join(f"N={n}: {convergence[name][str(n)]['median']:.1e}" for n in range(1, 8)), flush=True)
+    out["convergence_vs_orders_8 (MC views, sun 10 deg, albedo 0.3)"] = convergence
+    return out
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reference", default=os.path.join(HERE, "..", "..", "shared", "reference"))
+    parser.add_argument("--only", nargs="+", choices=["second_order", "exact_orders"],
+                        help="run only these sections and update them in the existing results file")
     args = parser.parse_args()
+    if args.only:
+        path = os.path.join(RESULTS, "validate_disort.json")
+        with open(path) as f:
+            payload = json.load(f)
+        for section in args.only:
+            payload[section] = {"second_order": second_order, "exact_orders": exact_orders}[section](args.reference)
+            write_json(path, payload)
+        return
     payload = {"environment": environment(), "configs": {}, "results": {}}
     curves_by_config = {}
     for label, config in CONFIGS.items():
@@ -161,6 +227,7 @@ def main():
               f"({time.perf_counter() - start:.0f} s)")
     payload["multiple_scattering"] = multiple(args.reference)
     payload["second_order"] = second_order(args.reference)
+    payload["exact_orders"] = exact_orders(args.reference)
     write_json(os.path.join(RESULTS, "validate_disort.json"), payload)
     try:
         import matplotlib

@@ -1,0 +1,94 @@
+"""Cost of the scattering orders: the paper's workload for orders 1 to 5 and the isotropic table.
+
+Workload (the seed paper's): 32 x 60 sky map, 40 shells, ``n_omega`` = 15 directions, 3
+wavelengths, viewer at 10 m, sun at 10 and 60 degrees elevation (the paper took 9.5 s on a
+Pentium 4 for orders 1 + 2). For each case: trace + lower time, XLA compile time, steady-state
+median of repeated calls (each to ``block_until_ready``), XLA's temporary-buffer size (the peak
+working memory of the compiled program) and the process's peak resident memory after the case. A
+breakdown of orders 1 + 2 into its stages says what limits it.
+
+    python experiments/bench_orders.py      # writes experiments/results/bench_orders.json
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import sys
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _bench import environment, time_jitted, write_json  # noqa: E402
+
+import skyjax  # noqa: E402
+from skyjax._orders import order_tables  # noqa: E402
+from skyjax._second import single_scattering_table  # noqa: E402
+from skyjax._transmittance import transmittance_table  # noqa: E402
+
+RESULTS = os.path.join(os.path.dirname(__file__), "results", "bench_orders.json")
+CASES = [("order 1", dict(orders=1))] + [(f"orders 1-{n}", dict(orders=n)) for n in range(2, 6)] + [
+    ("all orders, isotropic table", dict(multiple_scattering="isotropic"))]
+
+
+def temp_bytes(fn, *args) -> float:
+    """XLA's temporary allocation of the compiled ``fn`` [bytes] (its working memory)."""
+    analysis = jax.jit(fn).lower(*args).compile().memory_analysis()
+    return float(getattr(analysis, "temp_size_in_bytes", float("nan"))) if analysis is not None else float("nan")
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def main(repeats: int = 5) -> dict:
+    atmosphere = skyjax.Atmosphere.earth()
+    altitude = jnp.asarray(10.0)
+    rows = []
+    for label, changes in CASES:
+        config = skyjax.SkyConfig(**changes)
+        for elevation in (10.0, 60.0):
+            sun = skyjax.sun_direction(180.0, elevation)
+
+            def whole(atm, sun, altitude):
+                return skyjax.sky_map(atm, sun, config, altitude_m=altitude).radiance
+
+            result = time_jitted(whole, atmosphere, sun, altitude, repeats=repeats, warmup=1)
+            result["temp_bytes"] = temp_bytes(whole, atmosphere, sun, altitude)
+            result["peak_rss_mb"] = peak_rss_mb()
+            rows.append({"case": label, "sun_elevation_deg": elevation, **result})
+            print(f"{label:28s} sun {elevation:4.0f}: compile {result['compile_s']:5.2f} s, steady "
+                  f"{1e3 * result['steady_median_s']:8.1f} ms, XLA temp {result['temp_bytes'] / 2**20:7.1f} MiB", flush=True)
+
+    # What limits orders 1 + 2 and 1-5: the stages apart.
+    stages = []
+    base = skyjax.SkyConfig(orders=2)
+    table = jax.jit(lambda a: transmittance_table(a, base))(atmosphere)
+    for label, fn in [
+        ("transmittance table", lambda a: transmittance_table(a, base).log_column),
+        ("single-scattering table (16 x 32 x 16 x 8)", lambda a: single_scattering_table(a, table, base).phaseless),
+        ("tables of orders 2..5 (order_tables, orders=5)",
+         lambda a: order_tables(a, table, base.replace(orders=5)).source),
+    ]:
+        result = time_jitted(fn, atmosphere, repeats=repeats, warmup=1)
+        stages.append({"stage": label, **result})
+        print(f"{label:48s}: compile {result['compile_s']:5.2f} s, steady {1e3 * result['steady_median_s']:8.1f} ms", flush=True)
+    single = [r for r in rows if r["case"] == "order 1" and r["sun_elevation_deg"] == 10.0][0]
+    both = [r for r in rows if r["case"] == "orders 1-2" and r["sun_elevation_deg"] == 10.0][0]
+    sst = stages[1]
+    stages.append({"stage": "second-order gathering on the view rays (orders 1-2 minus order 1 minus its table)",
+                   "steady_median_s": both["steady_median_s"] - single["steady_median_s"] - sst["steady_median_s"]})
+    payload = {
+        "workload": {"map_shape": [32, 60], "shell_count": 40, "n_omega": 15, "wavelengths_nm": [680.0, 550.0, 440.0],
+                     "viewer_altitude_m": 10.0, "second_order_table_shape": list(base.second_order_table_shape)},
+        "environment": environment(),
+        "results": rows,
+        "stages": stages,
+    }
+    write_json(RESULTS, payload)
+    return payload
+
+
+if __name__ == "__main__":
+    main()
