@@ -33,6 +33,13 @@ from ._geometry import (
     direction as direction,
     sun_direction as sun_direction,
 )
+from ._ozone import (
+    DOBSON_UNIT_PER_M2 as DOBSON_UNIT_PER_M2,
+    STANDARD_OZONE_COLUMN_DU as STANDARD_OZONE_COLUMN_DU,
+    ozone_column_du as ozone_column_du,
+    ozone_cross_section as ozone_cross_section,
+    with_ozone_column as with_ozone_column,
+)
 from ._phase import (
     cornette_shanks_phase as cornette_shanks_phase,
     henyey_greenstein_phase as henyey_greenstein_phase,

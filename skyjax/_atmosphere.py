@@ -210,14 +210,22 @@ class Atmosphere(eqx.Module):
         *,
         aerosol_density=1.0,
         angstrom_exponent=0.0,
+        ozone_du=0.0,
         **overrides,
     ) -> "Atmosphere":
         """Earth's clear sky at any wavelengths [nm] (DESIGN defaults, after Bruneton 2017).
 
         Rayleigh ``1.24062e-6 / lambda_um^4`` /m at sea level (5.802, 13.558, 33.1 e-6 /m at 680,
         550, 440 nm), scale height 8 km; aerosol extinction ``4.44e-6 (lambda / 550 nm)^-alpha``
-        /m with single-scattering albedo 0.9, scale height 1.2 km, Henyey-Greenstein g = 0.8; no
-        ozone; ground albedo 0.1; planet 6360 km, top 6420 km. ``overrides`` sets any field.
+        /m with single-scattering albedo 0.9, scale height 1.2 km, Henyey-Greenstein g = 0.8;
+        ground albedo 0.1; planet 6360 km, top 6420 km. ``overrides`` sets any field.
+
+        Ozone: ``ozone_du`` Dobson units in the tent profile between 10 and 40 km (peak at 25 km),
+        with the 233 K cross section (:mod:`skyjax._ozone`; wavelengths 360-840 nm). The default
+        is 0 (no ozone), so that the default sky stays the one validated against DISORT and Monte
+        Carlo, and any wavelength works; Earth's real column is about 300 DU
+        (``skyjax.STANDARD_OZONE_COLUMN_DU``), which matters near and after sunset (ozone keeps
+        the twilight zenith blue) and barely in daylight (a few per cent in the orange).
         """
         wl = np.atleast_1d(np.asarray(wavelengths_nm, dtype=float))
         rayleigh = _RAYLEIGH_K / (wl / 1000.0) ** 4
@@ -230,7 +238,14 @@ class Atmosphere(eqx.Module):
             aerosol_density=aerosol_density,
         )
         params.update(overrides)
-        return cls(**params)
+        atmosphere = cls(**params)
+        if _is_concrete(ozone_du) and np.ndim(ozone_du) == 0 and float(ozone_du) == 0.0:
+            return atmosphere
+        if "ozone_absorption" in overrides:
+            raise ValueError("give either ozone_du [DU] or ozone_absorption [1/m], not both")
+        from ._ozone import with_ozone_column
+
+        return with_ozone_column(atmosphere, ozone_du)
 
     @classmethod
     def hazy(cls, wavelengths_nm=RGB_WAVELENGTHS_NM, **overrides) -> "Atmosphere":
