@@ -12,6 +12,11 @@ is kept apart) and, by default, relative: 1/sr per unit extraterrestrial solar i
 
 from importlib.metadata import PackageNotFoundError, version
 
+from ._aerial import (
+    AerialPerspective as AerialPerspective,
+    aerial_perspective as aerial_perspective,
+    haze_image as haze_image,
+)
 from ._atmosphere import Atmosphere as Atmosphere
 from ._batch import (
     render_batch as render_batch,
