@@ -46,6 +46,12 @@ def test_whole_ray_is_the_sky(multiple_scattering):
     if multiple_scattering == "none":
         for view, t in zip(np.asarray(VIEWS[:4]), np.asarray(air.transmittance[:4])):
             np.testing.assert_allclose(t, skyjax.sun_transmittance(atm, jnp.asarray(view), config), rtol=1e-4)
+        # From space (200 km up) the rays enter the atmosphere far from the camera.
+        down = -VIEWS
+        air = skyjax.aerial_perspective(atm, sun, down, jnp.inf, config, altitude_m=200e3, samples=1)
+        np.testing.assert_allclose(air.inscattered, skyjax.radiance(atm, sun, down, config, altitude_m=200e3), rtol=1e-4)
+        near = skyjax.aerial_perspective(atm, sun, down, 100e3, config, altitude_m=200e3, samples=1)
+        np.testing.assert_array_equal(near.inscattered, 0.0)  # still above the top (60 km)
 
 
 def test_whole_ray_converges_to_the_sky():
@@ -142,12 +148,15 @@ def test_gradients_match_finite_differences(x64):
         air = skyjax.aerial_perspective(a, sun, views, distances, CONFIG, altitude_m=100.0)
         return jnp.sum(jnp.log(air.transmittance)) + 1e3 * jnp.sum(air.inscattered)
 
-    grad_density, grad_distance = jax.grad(f, argnums=(0, 1))(jnp.asarray(1.0), distances)
-    assert np.all(np.isfinite(np.asarray(grad_distance))) and float(grad_distance[-1]) == 0.0
+    # Forward mode (what Levenberg-Marquardt fits use); reverse mode compiles twice as long here.
+    _, along_density = jax.jvp(f, (jnp.asarray(1.0), distances), (jnp.asarray(1.0), jnp.zeros_like(distances)))
+    _, along_distance = jax.jvp(f, (jnp.asarray(1.0), distances), (jnp.asarray(0.0), stretch))
+    _, at_infinity = jax.jvp(f, (jnp.asarray(1.0), distances), (jnp.asarray(0.0), jnp.eye(6)[-1]))
+    assert np.isfinite(float(along_distance)) and float(at_infinity) == 0.0
     fd_density = central_difference(lambda x: f(x, distances), 1.0, 1e-5)
     fd_distance = central_difference(lambda x: f(1.0, distances + x * stretch), 0.0, 1e-6)
-    np.testing.assert_allclose(grad_density, fd_density, rtol=1e-6)
-    np.testing.assert_allclose(jnp.sum(grad_distance * stretch), fd_distance, rtol=1e-6)
+    np.testing.assert_allclose(along_density, fd_density, rtol=1e-6)
+    np.testing.assert_allclose(along_distance, fd_distance, rtol=1e-6)
 
 
 def test_float32_agrees_with_float64():

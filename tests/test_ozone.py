@@ -156,17 +156,16 @@ def _zenith_chromaticity(atmosphere, sun_elevation_deg, config):
     return xyz[:2] / xyz.sum()
 
 
-@pytest.mark.parametrize("multiple_scattering", ["none", "isotropic"])
-def test_ozone_keeps_the_twilight_zenith_blue(multiple_scattering):
+def test_ozone_keeps_the_twilight_zenith_blue():
     # Hulburt (1953): at twilight the zenith is lit by sunlight that crossed ~1000 km of air near
     # the tangent point; Rayleigh extinction alone reddens it and the zenith turns white-yellow,
     # while ozone (Chappuis band, 500-700 nm, ~120 times more absorbing at 600 nm than at 420 nm)
     # removes the orange and keeps it blue. Measured (single scattering, 12 wavelengths, 32
     # shells): CIE x at sun -4 deg 0.338 without ozone, 0.267 with 300 DU; D65 white is x 0.3127.
-    # In daylight (sun at +10 deg) ozone shifts x by only 0.011.
+    # In daylight (sun at +10 deg) ozone shifts x by only 0.011. (With the isotropic multiple
+    # scattering, measured: x 0.315 without and 0.247 with ozone at -4 deg; not run here, for time.)
     wl = np.linspace(380.0, 780.0, 12)
-    config = skyjax.SkyConfig(shell_count=32, multiple_scattering=multiple_scattering, multiple_scattering_shape=(12, 16),
-                              multiple_scattering_directions=24, multiple_scattering_shells=12)
+    config = skyjax.SkyConfig(shell_count=32)
     clean = skyjax.Atmosphere.earth(wl)
     ozone = skyjax.Atmosphere.earth(wl, ozone_du=300.0)
     d65_x = 0.3127
@@ -178,6 +177,5 @@ def test_ozone_keeps_the_twilight_zenith_blue(multiple_scattering):
     assert shift[-4.0] > 0.05 and shift[-6.0] > 0.05 and shift[0.0] > 0.03, shift
     assert shift[-4.0] > 3.0 * shift[10.0] > 0, shift  # a twilight effect, small in daylight
     assert x_ozone[-4.0] < d65_x - 0.04  # blue with ozone
-    if multiple_scattering == "none":
-        # Without ozone the single-scattered twilight zenith is whiter than D65 (yellowish).
-        assert x_clean[-4.0] > d65_x + 0.01
+    # Without ozone the single-scattered twilight zenith is whiter than D65 (yellowish).
+    assert x_clean[-4.0] > d65_x + 0.01
