@@ -71,21 +71,32 @@ def projection_directions(projection: str, width: int, height: int):
 
 
 def sun_disk_radiance(atmosphere: Atmosphere, sun_direction, directions, config: SkyConfig, *, altitude_m=10.0,
-                      min_angular_radius_rad=0.0):
+                      min_angular_radius_rad=0.0, limb_darkening=False):
     """Radiance of the sun's disk ``[..., L]`` (relative units: 1/sr per unit irradiance).
 
     A uniform disk of angular radius ``a`` carrying the transmitted beam, ``T / (pi a^2)``, on the
     directions within ``a`` of the sun; 0 elsewhere. ``min_angular_radius_rad`` widens a disk that
     is smaller than an image's pixels to that radius, keeping its irradiance (the radiance falls
-    as ``(a / a_min)^2``), so the sun never falls between pixel centres.
+    as ``(a / a_min)^2``), so the sun never falls between pixel centres. ``limb_darkening=True``
+    shapes the disk with the Neckel & Labs 1994 limb darkening (:mod:`skyjax._limb`; wavelengths
+    303-1099 nm) at the same irradiance.
     """
     transmitted = sun_transmittance(atmosphere, sun_direction, config, altitude_m=altitude_m)
-    return sun_disk_radiance_with_transmittance(atmosphere, sun_direction, directions, transmitted, min_angular_radius_rad)
+    return sun_disk_radiance_with_transmittance(atmosphere, sun_direction, directions, transmitted, min_angular_radius_rad,
+                                                limb_darkening)
 
 
-def sun_disk_radiance_with_transmittance(atmosphere, sun_direction, directions, transmitted, min_angular_radius_rad=0.0):
+def sun_disk_radiance_with_transmittance(atmosphere, sun_direction, directions, transmitted, min_angular_radius_rad=0.0,
+                                         limb_darkening=False):
     """:func:`sun_disk_radiance` for a known direct-beam transmittance ``[L]`` (pure)."""
     a = jnp.maximum(atmosphere.sun_angular_radius_rad, min_angular_radius_rad)
+    if limb_darkening:
+        from ._limb import limb_darkened_disk, limb_darkening_coefficients
+
+        coefficients = limb_darkening_coefficients(atmosphere.wavelengths_nm).astype(transmitted.dtype)
+        disk = limb_darkened_disk(coefficients, jnp.asarray(sun_direction, dtype=transmitted.dtype),
+                                  jnp.asarray(directions, dtype=transmitted.dtype), a)
+        return transmitted * disk
     cos_angle = jnp.asarray(directions, dtype=transmitted.dtype) @ jnp.asarray(sun_direction, dtype=transmitted.dtype)
     inside = cos_angle >= jnp.cos(a)
     return jnp.where(inside[..., None], transmitted / (jnp.pi * a * a), 0.0)
@@ -104,13 +115,14 @@ def render_image(
     sun_disk: bool = False,
     units: str = "relative",
     camera=None,
+    limb_darkening: bool = False,
 ) -> SkyImage:
     """Render a sky image.
 
     ``method="pixel"`` computes every pixel's ray (exact); ``"map"`` interpolates the sky map of
     ``config`` (fast; its elevation range should cover the image's). ``sun_disk`` adds the direct
-    beam as a uniform disk. A :class:`~skyjax.PinholeCamera` as ``camera`` replaces the projection
-    (and its width and height).
+    beam as a uniform disk (``limb_darkening=True``: a limb-darkened one of the same irradiance).
+    A :class:`~skyjax.PinholeCamera` as ``camera`` replaces the projection (and its width and height).
     """
     if camera is not None:
         dirs, mask = camera.directions()
@@ -126,7 +138,7 @@ def render_image(
         raise ValueError(f"method must be 'pixel' or 'map', got {method!r}")
     if sun_disk:
         disk = sun_disk_radiance(atmosphere, sun_direction, dirs, config, altitude_m=altitude_m,
-                                 min_angular_radius_rad=0.75 * pixel_rad)
+                                 min_angular_radius_rad=0.75 * pixel_rad, limb_darkening=limb_darkening)
         if units == "absolute":
             disk = disk * atmosphere.solar_irradiance
         rad = rad + disk
