@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import skyjax
+from skyjax._image import sun_disk_radiance_with_transmittance
 from skyjax._limb import (
     limb_darkened_disk,
     limb_darkening,
@@ -41,14 +42,14 @@ def test_profile_is_the_darkening_the_sun_shows():
 @pytest.mark.parametrize("radius", [0.004675, 0.02])
 def test_disk_integrates_to_the_transmitted_irradiance(x64, radius):
     # Sum of radiance x solid angle over a fine tangent-plane grid around the sun: the limb-darkened
-    # disk carries exactly the uniform disk's irradiance. 801^2 cells over 2.4 a: the disk's edge
-    # cuts cells with a relative error ~ (cell / a)^1.5 < 1e-4 (the profile goes to 0.2-0.4 there,
-    # not to 0); the solid angle of a cell is dx dy cos^3 (theta) (a correction of 1e-4 at 0.02 rad,
-    # included).
+    # disk carries exactly the uniform disk's irradiance. 401^2 cells over 2.4 a: the disk's edge
+    # (where the profile drops from 0.1-0.4 to 0) cuts the cells irregularly, an error measured
+    # below 1.3e-4 from 201^2 to 801^2 cells; the solid angle of a cell is dx dy cos^3(theta) (a
+    # correction of 1e-4 at 0.02 rad, included). Without the 1 / m normalisation it would be 25 % off.
     sun = np.array([0.3, -0.4, np.sqrt(1 - 0.25)])
     e1 = np.cross(sun, [0.0, 0.0, 1.0]); e1 /= np.linalg.norm(e1)
     e2 = np.cross(sun, e1)
-    x = np.linspace(-1.2, 1.2, 801) * radius
+    x = np.linspace(-1.2, 1.2, 401) * radius
     dx = x[1] - x[0]
     X, Y = np.meshgrid(x, x)
     rays = sun + X[..., None] * e1 + Y[..., None] * e2
@@ -66,11 +67,13 @@ def test_disk_integrates_to_the_transmitted_irradiance(x64, radius):
 def test_sun_disk_radiance_option_and_gradient(x64):
     atm = skyjax.Atmosphere.earth([450.0, 550.0, 650.0])
     sun = skyjax.sun_direction(120.0, 35.0)
-    config = skyjax.SkyConfig(shell_count=8)
     near = skyjax.direction(jnp.deg2rad(120.0 + 0.1), jnp.deg2rad(35.0))  # 0.08 deg from the centre
-    uniform = skyjax.sun_disk_radiance(atm, sun, jnp.stack([sun, near]), config)
-    darkened = skyjax.sun_disk_radiance(atm, sun, jnp.stack([sun, near]), config, limb_darkening=True)
+    transmitted = jnp.array([0.7, 0.8, 0.85])
+    views = jnp.stack([sun, near])
+    uniform = sun_disk_radiance_with_transmittance(atm, sun, views, transmitted)
+    darkened = sun_disk_radiance_with_transmittance(atm, sun, views, transmitted, limb_darkening=True)
     assert np.all(np.asarray(darkened[0] > uniform[0])) and np.all(np.asarray(darkened[1] < darkened[0]))
+    np.testing.assert_allclose(uniform[0], transmitted / (np.pi * 0.004675**2), rtol=1e-12)
     # Differentiable in the disk's size, also at its very edge (mu = 0.045): equal to a central
     # difference (the profile is smooth inside the disk).
     across = jnp.cross(sun, jnp.array([0.0, 0.0, 1.0]))
@@ -78,9 +81,10 @@ def test_sun_disk_radiance_option_and_gradient(x64):
     edge = edge / jnp.linalg.norm(edge)
     c = limb_darkening_coefficients(atm.wavelengths_nm)
 
+    @jax.jit
     def f(a):
         return jnp.sum(limb_darkened_disk(c, sun, edge, a))
 
-    grad = jax.grad(f)(0.004675)
+    grad = jax.jit(jax.grad(f))(0.004675)
     fd = (f(0.004675 + 1e-9) - f(0.004675 - 1e-9)) / 2e-9
     assert np.isfinite(float(grad)) and float(grad) == pytest.approx(float(fd), rel=1e-5)

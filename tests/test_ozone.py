@@ -142,7 +142,7 @@ def test_radiance_gradient_in_the_column_under_jit(x64):
     def total(du):
         return jnp.sum(skyjax.radiance(skyjax.with_ozone_column(atm0, du), sun, views, config))
 
-    grad = jax.grad(total)(jnp.asarray(250.0))
+    grad = jax.jacfwd(total)(jnp.asarray(250.0))  # forward mode, as the Levenberg-Marquardt fit
     fd = central_difference(total, jnp.asarray(250.0), 1e-2)
     assert float(grad) < 0
     assert float(grad) == pytest.approx(float(fd), rel=1e-6)
