@@ -124,14 +124,18 @@ def test_path_splits_additively(x64, elevation_deg):
 
 
 def test_inscattered_light_grows_and_transmittance_falls_with_distance():
+    # Under vmap over two suns (each result equal to its own call).
     atm = skyjax.Atmosphere.earth()
     distances = jnp.array([0.0, 100.0, 1e3, 2e4, 1e5, 1e6])
     view = skyjax.direction(jnp.deg2rad(40.0), jnp.deg2rad(2.0)) * jnp.ones((6, 1))
-    air = skyjax.aerial_perspective(atm, skyjax.sun_direction(180.0, 25.0), view, distances, CONFIG)
-    S, T = np.asarray(air.inscattered), np.asarray(air.transmittance)
-    assert np.all(np.diff(S, axis=0) > 0) and np.all(np.diff(T, axis=0) < 0)
+    suns = jnp.stack([skyjax.sun_direction(180.0, 25.0), skyjax.sun_direction(60.0, 3.0)])
+    air = jax.vmap(lambda sun: skyjax.aerial_perspective(atm, sun, view, distances, CONFIG))(suns)
+    S, T = np.asarray(air.inscattered), np.asarray(air.transmittance)  # [2, 6, L]
+    assert np.all(np.diff(S, axis=1) > 0) and np.all(np.diff(T, axis=1) < 0)
     # Sunlit air: radiance toward the horizon tends to that of a path much longer than a mean free path.
-    assert np.all(S[-1] > 0.5 * S[-2])
+    assert np.all(S[:, -1] > 0.5 * S[:, -2])
+    single = skyjax.aerial_perspective(atm, suns[1], view, distances, CONFIG)
+    np.testing.assert_allclose(S[1], single.inscattered, rtol=1e-5)
 
 
 def test_gradients_match_finite_differences(x64):

@@ -58,6 +58,10 @@ def test_earth_ozone_option_and_defaults():
     np.testing.assert_allclose(skyjax.ozone_column_du(atm), 300.0, rtol=1e-5)
     same = skyjax.with_ozone_column(skyjax.Atmosphere.earth([450.0, 600.0, 700.0]), 300.0)
     np.testing.assert_allclose(same.ozone_absorption, atm.ozone_absorption, rtol=1e-6)
+    # Linear in the column, also under vmap (a batch of columns).
+    columns = jnp.array([0.0, 150.0, 450.0])
+    batch = jax.vmap(lambda d: skyjax.with_ozone_column(skyjax.Atmosphere.earth([450.0, 600.0, 700.0]), d).ozone_absorption)(columns)
+    np.testing.assert_allclose(batch, np.asarray(columns)[:, None] / 300.0 * np.asarray(atm.ozone_absorption)[None], rtol=1e-6)
     again = skyjax.Atmosphere.from_dict(atm.to_dict())
     np.testing.assert_allclose(again.ozone_absorption, atm.ozone_absorption, rtol=1e-6)
 
