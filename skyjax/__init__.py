@@ -12,6 +12,11 @@ is kept apart) and, by default, relative: 1/sr per unit extraterrestrial solar i
 
 from importlib.metadata import PackageNotFoundError, version
 
+from ._aerial import (
+    AerialPerspective as AerialPerspective,
+    aerial_perspective as aerial_perspective,
+    haze_image as haze_image,
+)
 from ._atmosphere import Atmosphere as Atmosphere
 from ._batch import (
     render_batch as render_batch,
@@ -32,6 +37,13 @@ from ._geometry import (
     azimuth_elevation as azimuth_elevation,
     direction as direction,
     sun_direction as sun_direction,
+)
+from ._ozone import (
+    DOBSON_UNIT_PER_M2 as DOBSON_UNIT_PER_M2,
+    STANDARD_OZONE_COLUMN_DU as STANDARD_OZONE_COLUMN_DU,
+    ozone_column_du as ozone_column_du,
+    ozone_cross_section as ozone_cross_section,
+    with_ozone_column as with_ozone_column,
 )
 from ._phase import (
     cornette_shanks_phase as cornette_shanks_phase,
