@@ -198,7 +198,7 @@ def aerial_perspective(
             A renderer's z-depth is not this distance: divide it by the cosine of the angle
             between the ray and the optical axis.
         config: resolutions and method (static). ``multiple_scattering="isotropic"`` adds the
-            isotropic multiple-scattering source; ``orders=2`` is refused.
+            isotropic multiple-scattering source; exact ``orders > 1`` are refused.
         altitude_m: camera altitude [m], >= 0.
         units: ``"relative"`` or ``"absolute"`` (the in-scattered radiance; as :func:`skyjax.radiance`).
         samples: uniform quadrature segments over ``[0, d]`` added to the shell crossings (static).
