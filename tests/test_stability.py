@@ -111,7 +111,10 @@ ISOTROPIC = SMALL.replace(multiple_scattering="isotropic", multiple_scattering_s
                           multiple_scattering_directions=8, multiple_scattering_shells=6)
 
 
-@pytest.mark.parametrize("config", [SECOND, ISOTROPIC], ids=["second order", "isotropic"])
+FOURTH = SECOND.replace(orders=4)
+
+
+@pytest.mark.parametrize("config", [SECOND, FOURTH, ISOTROPIC], ids=["second order", "four orders", "isotropic"])
 def test_higher_orders_at_twilight_and_from_space(config):
     atm = skyjax.Atmosphere.earth()
 
@@ -127,7 +130,7 @@ def test_higher_orders_at_twilight_and_from_space(config):
             assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g)), (el, altitude)
 
 
-@pytest.mark.parametrize("config", [SECOND, ISOTROPIC], ids=["second order", "isotropic"])
+@pytest.mark.parametrize("config", [SECOND, FOURTH, ISOTROPIC], ids=["second order", "four orders", "isotropic"])
 def test_higher_orders_float32_agrees_with_float64(config):
     # Same tolerance as single scattering (1e-4 relative): the tables add interpolation, not
     # cancellation.
