@@ -28,6 +28,14 @@ from ._colour import (
     xyz_from_spectrum as xyz_from_spectrum,
 )
 from ._config import SkyConfig as SkyConfig
+from ._fit import (
+    FIT_PARAMETERS as FIT_PARAMETERS,
+    FitError as FitError,
+    FitResult as FitResult,
+    FitWarning as FitWarning,
+    camera_directions as camera_directions,
+    fit as fit,
+)
 from ._geometry import (
     azimuth_elevation as azimuth_elevation,
     direction as direction,

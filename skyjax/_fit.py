@@ -1,0 +1,739 @@
+"""Fitting atmospheric parameters to measured sky radiance (least squares with optimistix).
+
+The problem. Measured values ``d[i, c]`` (sample or pixel ``i`` seen along view direction ``v_i``,
+channel ``c``) are compared with the model ``k_c m_c(v_i; p)``: the diffuse sky radiance of the
+atmosphere with parameters ``p``, in ``units``, projected onto the channels by a matrix ``M [L, C]``
+(``m = radiance @ M``; the identity when the channels are the wavelengths), times an exposure
+``k_c``. The fit minimises ``1/2 sum_i,c w_ic rho(r_ic)^2`` over ``p`` with
+
+- ``residual="linear"``: ``r = (k m - d) / s_c``, ``s_c`` the RMS of the valid data of channel
+  ``c`` (so ``r`` is a relative error and every channel counts alike);
+- ``residual="log"``: ``r = log(k m) - log(d)`` (relative errors at every brightness; the model is
+  floored at ``1e-6`` of the channel's mean datum so the logarithm and its derivative stay finite);
+- ``huber_delta``: ``rho(r) = sign(r) sqrt(2 h(r))`` with the Huber function ``h`` (``r^2 / 2``
+  inside ``|r| <= delta``, ``delta |r| - delta^2 / 2`` outside): outliers count linearly, not
+  quadratically. Without it ``rho(r) = r``.
+
+Exposure. ``exposure="none"`` takes the model as it is (calibrated data, ``units="absolute"``);
+``"common"`` one unknown scale for all channels; ``"per_channel"`` one per channel (exposure times
+white balance). Unknown scales are eliminated in closed form (variable projection, Golub and
+Pereyra 1973): for given ``p`` the optimal ``k`` of the L2 problem (``k_c = sum w m d / sum w m^2``
+for linear residuals, ``log k_c = mean_w(log d - log m)`` for log residuals), differentiated
+through. With ``fit_exposure=True`` the scales are instead explicit parameters ``log k``. With a
+Huber loss the closed form is that of the plain L2 problem (an approximation).
+
+Coordinates. The solver moves dimensionless coordinates ``x`` of order one, all 0 at the start:
+``p = p0 exp(x)`` for positive parameters (densities, scale heights), ``g = tanh(atanh(g0) + x/2)``
+(a logit of ``(g + 1) / 2``) for the Mie asymmetry, ``a = sigmoid(logit(a0) + x)`` for the ground
+albedo (one wavelength-independent value), ``x`` in degrees for the sun angles.
+
+Uncertainty. At the optimum, with the Jacobian ``J`` of all residuals with respect to all fitted
+coordinates (the exposure's ``log k`` included, eliminated or not: at the optimum both give the
+same covariance of ``p``), ``cov_x = s^2 (J^T J)^-1`` with ``s^2 = sum r^2 / (n - P)``, then
+``cov_p = D cov_x D`` with ``D = dp/dx`` (the chain rule). Correlations above 0.95 in magnitude
+are reported as degenerate pairs; the condition number is that of ``J^T J`` scaled to a unit
+diagonal.
+
+Compilation. The whole solve (the residual, the optimistix loop and the final Jacobian) is one
+``eqx.filter_jit`` function of the data arrays: new data, start values or masks of the same padded
+size reuse the compiled program (the valid samples are packed and padded to a multiple of
+``_PAD``). A new configuration, parameter list, loss, solver or ``max_steps`` compiles anew.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import time
+import warnings
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from ._atmosphere import Atmosphere
+from ._camera import PinholeCamera
+from ._config import SkyConfig
+from ._geometry import direction
+from ._image import projection_directions
+from ._safe import safe_divide
+from ._sky import UNITS, canonical_atmosphere, check_types, precompute_tables, radiance_for_views, to_units
+
+# Number of traces of the residual function and of the jitted solve (Python side effects that run
+# only while tracing): tests use them to prove that new data do not recompile.
+FIT_TRACE_COUNTS: collections.Counter = collections.Counter()
+
+# Atmosphere fields that can be fitted, with their coordinate map.
+_POSITIVE = ("aerosol_density", "mie_scale_height_m", "rayleigh_scale_height_m", "rayleigh_density")
+_ATMOSPHERE_PARAMETERS = _POSITIVE + ("mie_g", "ground_albedo")
+_SUN_PARAMETERS = ("sun_azimuth_offset_deg", "sun_elevation_deg")
+FIT_PARAMETERS = _ATMOSPHERE_PARAMETERS + _SUN_PARAMETERS
+UNITS_OF = {
+    "aerosol_density": "-", "mie_scale_height_m": "m", "rayleigh_scale_height_m": "m", "rayleigh_density": "-",
+    "mie_g": "-", "ground_albedo": "-", "sun_azimuth_offset_deg": "deg", "sun_elevation_deg": "deg",
+}
+EXPOSURES = ("none", "common", "per_channel")
+RESIDUALS = ("linear", "log")
+SOLVERS = ("levenberg_marquardt", "gauss_newton", "dogleg")
+CORRELATION_LIMIT = 0.95
+_PAD = 512  # valid samples are padded to a multiple of this (fewer recompiles for new masks)
+
+
+class FitError(RuntimeError):
+    """A fit that failed (raised with ``on_failure="raise"``)."""
+
+
+class FitWarning(RuntimeWarning):
+    """A fit that did not converge or is poorly determined (``on_failure="warn"``)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Coordinate maps: physical value from the solver's coordinate x (0 at the start) and dp/dx.
+
+
+def _logit(a):
+    return math.log(a / (1.0 - a))
+
+
+def _physical(name, x, start):
+    """Physical value of parameter ``name`` at coordinate ``x`` (``start`` the value at ``x = 0``)."""
+    if name in _POSITIVE:
+        return start * jnp.exp(x)
+    if name == "mie_g":
+        return jnp.tanh(jnp.arctanh(start) + 0.5 * x)
+    if name == "ground_albedo":
+        return jax.nn.sigmoid(_logit_jnp(start) + x)
+    return start + x  # the sun angles, in degrees
+
+
+def _logit_jnp(a):
+    return jnp.log(a) - jnp.log1p(-a)
+
+
+def _derivative(name, value):
+    """``dp/dx`` at the physical value ``value`` (the chain rule of the covariance)."""
+    if name in _POSITIVE:
+        return value
+    if name == "mie_g":
+        return 0.5 * (1.0 - value * value)
+    if name == "ground_albedo":
+        return value * (1.0 - value)
+    return 1.0
+
+
+def _check_start(name, value):
+    """Start values must lie inside the domain of the coordinate map (else the map is singular)."""
+    if not math.isfinite(value):
+        raise ValueError(f"start value of {name} must be finite, got {value}")
+    if name in _POSITIVE and value <= 0:
+        raise ValueError(f"start value of {name} must be > 0 to fit it in log space, got {value}")
+    if name == "mie_g" and not -0.999 < value < 0.999:
+        raise ValueError(f"start value of mie_g must be in (-0.999, 0.999), got {value}")
+    if name == "ground_albedo" and not 1e-4 <= value <= 1 - 1e-4:
+        raise ValueError(f"start value of ground_albedo must be in [1e-4, 1 - 1e-4], got {value}")
+
+
+# ---------------------------------------------------------------------------------------------
+# The jitted problem.
+
+
+class _Data(eqx.Module):
+    """Every array of a fit (dynamic: new values reuse the compiled solve)."""
+
+    atmosphere: Atmosphere
+    starts: jax.Array  # [P] physical start values (albedo: the grey start value)
+    sun_azimuth_rad: jax.Array
+    sun_elevation_rad: jax.Array
+    altitude_m: jax.Array
+    views: jax.Array  # [N, 3]
+    measured: jax.Array  # [N, C] (1 where invalid)
+    weights: jax.Array  # [N, C] 1 valid, 0 invalid
+    channel_matrix: jax.Array  # [L, C]
+    channel_scale: jax.Array  # [C] RMS of the valid data (linear residuals)
+    log_floor: jax.Array  # [C] floor of the model in data units (log residuals)
+    log_exposure_start: jax.Array  # [E] explicit exposures: log k at x = 0
+
+
+class _Setup(eqx.Module):
+    """Everything static about a fit: changing any of it compiles anew."""
+
+    names: tuple = eqx.field(static=True)
+    config: SkyConfig = eqx.field(static=True)
+    units: str = eqx.field(static=True)
+    exposure: str = eqx.field(static=True)
+    fit_exposure: bool = eqx.field(static=True)
+    residual: str = eqx.field(static=True)
+    huber_delta: float | None = eqx.field(static=True)
+
+
+def _atmosphere_and_sun(setup: _Setup, data: _Data, x):
+    """The atmosphere and sun direction at coordinates ``x [P]``."""
+    atmosphere = data.atmosphere
+    azimuth, elevation = data.sun_azimuth_rad, data.sun_elevation_rad
+    for i, name in enumerate(setup.names):
+        value = _physical(name, x[i], data.starts[i])
+        if name == "ground_albedo":
+            atmosphere = eqx.tree_at(lambda a: a.ground_albedo, atmosphere, jnp.broadcast_to(value, atmosphere.ground_albedo.shape))
+        elif name == "sun_azimuth_offset_deg":
+            azimuth = azimuth + jnp.deg2rad(value)
+        elif name == "sun_elevation_deg":
+            elevation = jnp.deg2rad(value)
+        else:
+            atmosphere = eqx.tree_at(lambda a, n=name: getattr(a, n), atmosphere, value)
+    return atmosphere, direction(azimuth, elevation)
+
+
+def _model(setup: _Setup, data: _Data, x):
+    """Model values ``[N, C]`` in data channels, before the exposure."""
+    # No runtime value checks (checked()): the coordinate maps keep every fitted value in its
+    # domain, and the fixed ones were checked when the Atmosphere was built.
+    atmosphere, sun = _atmosphere_and_sun(setup, data, x)
+    table, multiple = precompute_tables(atmosphere, setup.config)
+    rad = radiance_for_views(atmosphere, table, sun, data.views, data.altitude_m, setup.config, multiple)
+    return to_units(rad, atmosphere, setup.units) @ data.channel_matrix
+
+
+def _safe_log(x, floor):
+    """``log(max(x, floor))`` whose derivative is 0 (not infinite) where ``x <= floor``."""
+    above = x > floor
+    return jnp.log(jnp.where(above, x, floor))
+
+
+def _optimal_log_exposure(setup: _Setup, data: _Data, model):
+    """Closed-form ``log k`` ``[C]`` (or ``[1]``) of the L2 problem for a given model (differentiable)."""
+    w = data.weights
+    axis = 0 if setup.exposure == "per_channel" else None
+    if setup.residual == "log":
+        tiny = jnp.asarray(1e-30, model.dtype)
+        gap = jnp.log(data.measured) - _safe_log(model, tiny)
+        log_k = safe_divide(jnp.sum(w * gap, axis=axis), jnp.sum(w, axis=axis))
+    else:
+        inv_s2 = 1.0 / data.channel_scale**2
+        num = jnp.sum(w * model * data.measured * inv_s2, axis=axis)
+        den = jnp.sum(w * model * model * inv_s2, axis=axis)
+        # A model that is zero on every valid sample leaves k undetermined: take k = 1.
+        k = jnp.where(den > 0, safe_divide(num, den), 1.0)
+        log_k = _safe_log(k, jnp.asarray(1e-30, model.dtype))
+    return jnp.atleast_1d(log_k)
+
+
+def _residuals(setup: _Setup, data: _Data, model, log_k):
+    """Weighted residuals ``[N * C]`` of the model times ``exp(log_k)``."""
+    predicted = model * jnp.exp(log_k) if log_k.shape[0] else model  # log_k [C], [1] or [0] (no exposure)
+    if setup.residual == "log":
+        r = _safe_log(predicted, data.log_floor) - jnp.log(data.measured)
+    else:
+        r = (predicted - data.measured) / data.channel_scale
+    if setup.huber_delta is not None:
+        delta = setup.huber_delta
+        outside = jnp.abs(r) > delta
+        # sqrt(2 delta |r| - delta^2) >= delta > 0 outside: a finite derivative; the inside value
+        # (|r| <= delta) never reaches the square root.
+        r_out = jnp.where(outside, r, delta)
+        robust = jnp.sign(r_out) * jnp.sqrt(2.0 * delta * jnp.abs(r_out) - delta * delta)
+        r = jnp.where(outside, robust, r)
+    return (data.weights * r).reshape(-1)
+
+
+def _split(setup: _Setup, z):
+    p = len(setup.names)
+    return z[:p], z[p:]
+
+
+def _objective(z, args):
+    """The solver's residual function of coordinates ``z`` (physical ones, then explicit log k).
+
+    Returns the residuals ``[N * C]`` and, as auxiliary output, the exposure's ``log k``.
+    """
+    FIT_TRACE_COUNTS["residual"] += 1
+    setup, data = args
+    x, log_k_shift = _split(setup, z)
+    model = _model(setup, data, x)
+    if setup.exposure == "none":
+        log_k = jnp.zeros((0,), model.dtype)
+    elif setup.fit_exposure:
+        log_k = data.log_exposure_start + log_k_shift
+    else:
+        log_k = _optimal_log_exposure(setup, data, model)
+    return _residuals(setup, data, model, log_k), log_k
+
+
+def _full_residuals(z_full, setup: _Setup, data: _Data):
+    """Residuals of every coordinate with explicit exposure (for the covariance at the optimum);
+    the residuals and the model again as auxiliary output."""
+    x, log_k = _split(setup, z_full)
+    model = _model(setup, data, x)
+    r = _residuals(setup, data, model, log_k)
+    return r, (r, model)
+
+
+def _progress(**kwargs):
+    """Per-step progress of the solver (``verbose=True``): step, accepted steps and loss."""
+    step = kwargs.get("num_steps", (None, 0))[1]
+    loss = kwargs.get("loss_this_step", (None, 0.0))[1]
+    best = kwargs.get("loss_last_accepted_step", (None, 0.0))[1]
+    jax.debug.print("skyjax fit: step {} loss {} (last accepted {})", step, loss, best)
+
+
+@eqx.filter_jit
+def _solve(setup: _Setup, data: _Data, solver, max_steps: int):
+    """The whole fit in one compiled program: solve, then residuals, model and Jacobian at the end."""
+    FIT_TRACE_COUNTS["solve"] += 1
+    p = len(setup.names)
+    dtype = data.views.dtype
+    x0 = jnp.zeros((p,), dtype)
+    n_exposure_explicit = data.log_exposure_start.shape[0] if setup.fit_exposure else 0
+    z0 = jnp.zeros((p + n_exposure_explicit,), dtype)
+    if setup.fit_exposure:
+        # Start the explicit exposures at their closed-form optimum for the start parameters.
+        data = eqx.tree_at(lambda d: d.log_exposure_start, data,
+                           _optimal_log_exposure(setup, data, _model(setup, data, x0)))
+    sol = optx.least_squares(_objective, solver, z0, args=(setup, data), has_aux=True, max_steps=max_steps,
+                             throw=False)
+    x, _ = _split(setup, sol.value)
+    log_k = sol.aux
+    z_full = jnp.concatenate([x, log_k])
+    jacobian, (residuals, model) = jax.jacfwd(_full_residuals, has_aux=True)(z_full, setup, data)
+    return x, log_k, sol.result, sol.stats["num_steps"], residuals, model, jacobian
+
+
+# ---------------------------------------------------------------------------------------------
+# The result.
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """The outcome of :func:`fit` (host values: numpy arrays and Python numbers).
+
+    Attributes:
+        names: fitted quantities, in the order of the covariance: the requested parameters, then
+            the exposures (``exposure`` or ``exposure[c]``), eliminated or fitted.
+        values: fitted value of each name, in physical units (``UNITS_OF``; exposures in data
+            units per model unit).
+        start: start value of each name.
+        uncertainty: 1-sigma uncertainty of each name (physical units; ``inf`` when undetermined).
+        covariance: ``[K, K]`` covariance in physical units; ``correlation`` the same normalised.
+        degenerate_pairs: ``(name_a, name_b, correlation)`` with ``|correlation| > 0.95``.
+        condition_number: of ``J^T J`` scaled to a unit diagonal (``inf`` when singular).
+        converged: the solver succeeded and every output is finite.
+        result: the optimistix result (``optimistix.RESULTS``); ``message`` says it in words.
+        num_steps: solver steps taken.
+        cost: ``1/2 sum r^2`` at the end; ``rms``: ``sqrt(mean r^2)`` over the valid samples.
+        num_samples: valid (sample, channel) values fitted.
+        atmosphere: the fitted :class:`~skyjax.Atmosphere`; ``sun_direction`` the fitted sun ``[3]``.
+        model: fitted model times exposure ``[..., C]`` (data shape; 0 where invalid).
+        residuals: ``r`` per value ``[..., C]`` (0 where invalid); ``mask`` the valid values.
+        exposure: scale per channel ``[C]`` (ones when ``exposure="none"``).
+        wall_time_s: time of the call (compilation included on a first call).
+    """
+
+    names: tuple
+    values: dict
+    start: dict
+    uncertainty: dict
+    covariance: np.ndarray
+    correlation: np.ndarray
+    degenerate_pairs: list
+    condition_number: float
+    converged: bool
+    result: object
+    message: str
+    num_steps: int
+    cost: float
+    rms: float
+    num_samples: int
+    atmosphere: Atmosphere
+    sun_direction: np.ndarray
+    model: np.ndarray
+    residuals: np.ndarray
+    mask: np.ndarray
+    exposure: np.ndarray
+    wall_time_s: float
+
+    def table(self) -> str:
+        """The results as a text table (value, 1-sigma, start, unit), then the diagnostics."""
+        lines = [f"{'parameter':<26} {'value':>13} {'1-sigma':>11} {'start':>13}  unit"]
+        for name in self.names:
+            unit = UNITS_OF.get(name, "-")
+            lines.append(f"{name:<26} {self.values[name]:>13.6g} {self.uncertainty[name]:>11.3g} "
+                         f"{self.start[name]:>13.6g}  {unit}")
+        status = "converged" if self.converged else "NOT CONVERGED"
+        lines.append(f"{status} in {self.num_steps} steps ({self.message or 'successful'}); "
+                     f"rms residual {self.rms:.4g} over {self.num_samples} values; "
+                     f"condition number {self.condition_number:.3g}; {self.wall_time_s:.2f} s")
+        for a, b, c in self.degenerate_pairs:
+            lines.append(f"degenerate: {a} and {b} are correlated ({c:+.3f})")
+        return "\n".join(lines)
+
+    def __str__(self):
+        return self.table()
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable summary (no per-sample arrays)."""
+        def number(v):
+            v = float(v)
+            return v if math.isfinite(v) else str(v)
+
+        return {
+            "names": list(self.names),
+            "values": {k: number(v) for k, v in self.values.items()},
+            "start": {k: number(v) for k, v in self.start.items()},
+            "uncertainty": {k: number(v) for k, v in self.uncertainty.items()},
+            "units": {k: UNITS_OF.get(k, "-") for k in self.names},
+            "correlation": [[number(v) for v in row] for row in self.correlation],
+            "degenerate_pairs": [[a, b, float(c)] for a, b, c in self.degenerate_pairs],
+            "condition_number": number(self.condition_number),
+            "converged": self.converged,
+            "message": self.message,
+            "num_steps": self.num_steps,
+            "cost": number(self.cost),
+            "rms": number(self.rms),
+            "num_samples": self.num_samples,
+            "sun_direction": [float(v) for v in self.sun_direction],
+            "exposure": [float(v) for v in self.exposure],
+            "wall_time_s": self.wall_time_s,
+        }
+
+
+# ---------------------------------------------------------------------------------------------
+# The public function.
+
+
+def camera_directions(camera, rows: int, cols: int):
+    """View directions ``[rows, cols, 3]`` and mask ``[rows, cols]`` of an image's camera.
+
+    ``camera``: ``"equirectangular"`` (any ``rows x cols``), ``"fisheye"`` (square images) or a
+    :class:`~skyjax.PinholeCamera` of the image's size.
+    """
+    if isinstance(camera, PinholeCamera):
+        if (camera.height, camera.width) != (rows, cols):
+            raise ValueError(f"camera is {camera.height} x {camera.width} pixels but the image is {rows} x {cols}")
+        dirs, mask = camera.directions()
+    elif camera == "fisheye":
+        if rows != cols:
+            raise ValueError(f"a fisheye image must be square, got {rows} x {cols}")
+        dirs, mask = projection_directions("fisheye", cols, rows)
+    elif camera == "equirectangular":
+        dirs, mask = projection_directions("equirectangular", cols, rows)
+    else:
+        raise ValueError(f"camera must be 'equirectangular', 'fisheye' or a skyjax.PinholeCamera, got {camera!r}")
+    return np.asarray(dirs), np.asarray(mask)
+
+
+def _make_solver(solver, rtol, atol, verbose):
+    if isinstance(solver, (optx.AbstractLeastSquaresSolver, optx.AbstractMinimiser)):
+        return solver
+    kwargs = dict(rtol=rtol, atol=atol, verbose=_progress if verbose else False)
+    if solver == "levenberg_marquardt":
+        return optx.LevenbergMarquardt(**kwargs)
+    if solver == "gauss_newton":
+        return optx.GaussNewton(**kwargs)
+    if solver == "dogleg":
+        return optx.Dogleg(**kwargs)
+    raise ValueError(f"solver must be one of {SOLVERS} or an optimistix least-squares solver, got {solver!r}")
+
+
+def _check_names(parameters):
+    if isinstance(parameters, str):
+        parameters = tuple(p.strip() for p in parameters.split(",") if p.strip())
+    names = tuple(parameters)
+    unknown = [n for n in names if n not in FIT_PARAMETERS]
+    if unknown:
+        raise ValueError(f"unknown fit parameter(s) {unknown}; valid parameters are {list(FIT_PARAMETERS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"fit parameters must be distinct, got {list(names)}")
+    return names
+
+
+def fit(
+    atmosphere: Atmosphere,
+    sun_direction,
+    view_directions,
+    measured,
+    config: SkyConfig = SkyConfig(),
+    *,
+    parameters=("aerosol_density",),
+    mask=None,
+    altitude_m=10.0,
+    units: str = "relative",
+    channel_matrix=None,
+    exposure: str = "per_channel",
+    fit_exposure: bool = False,
+    residual: str = "linear",
+    huber_delta: float | None = None,
+    solver="levenberg_marquardt",
+    rtol: float = 1e-5,
+    atol: float = 1e-7,
+    max_steps: int = 64,
+    on_failure: str = "warn",
+    verbose: bool = False,
+) -> FitResult:
+    """Fit atmospheric parameters (and the sun's direction) to measured sky radiance.
+
+    Least squares (module docstring) with optimistix, Levenberg-Marquardt by default.
+
+    Args:
+        atmosphere: the start values of the fitted parameters and the fixed values of the others.
+        sun_direction: ENU unit vector toward the sun ``[3]`` (:func:`skyjax.sun_direction`); the
+            start of ``sun_elevation_deg`` and the azimuth that ``sun_azimuth_offset_deg`` shifts.
+        view_directions: ENU unit vectors ``[..., 3]`` of the samples, or the camera of an image
+            (``"equirectangular"``, ``"fisheye"`` or a :class:`~skyjax.PinholeCamera`, see
+            :func:`camera_directions`), then ``measured`` is the image ``[rows, cols, C]``.
+        measured: the data ``[..., C]`` (any linear unit when an exposure is fitted).
+        config: the sky's resolution and method (static). Real skies need multiple scattering:
+            ``multiple_scattering="isotropic"``.
+        parameters: names from ``FIT_PARAMETERS`` (a tuple or a comma-separated string):
+            ``aerosol_density``, ``mie_scale_height_m``, ``rayleigh_scale_height_m``,
+            ``rayleigh_density``, ``mie_g``, ``ground_albedo`` (one grey value; needs multiple
+            scattering), ``sun_azimuth_offset_deg``, ``sun_elevation_deg``.
+        mask: valid samples ``[...]`` or values ``[..., C]`` (True = fitted); None = all. Every
+            valid value must be finite (and positive for ``residual="log"``).
+        altitude_m: viewer altitude [m].
+        units: ``"relative"`` or ``"absolute"`` model radiance (W m^-2 sr^-1 nm^-1).
+        channel_matrix: ``[L, C]`` from model wavelengths to data channels (e.g. a camera's
+            spectral responses, or CIE XYZ -> linear sRGB); None: the channels are the wavelengths.
+        exposure: ``"none"``, ``"common"`` or ``"per_channel"`` unknown scale (module docstring).
+        fit_exposure: fit the scales as explicit parameters instead of eliminating them.
+        residual: ``"linear"`` or ``"log"``; ``huber_delta``: robust loss threshold (in units of
+            ``r``), None for plain least squares.
+        solver: ``"levenberg_marquardt"``, ``"gauss_newton"``, ``"dogleg"`` or an optimistix
+            least-squares solver; ``rtol`` / ``atol`` its tolerances on the coordinates ``x``.
+        max_steps: most solver steps.
+        on_failure: ``"warn"`` (a :class:`FitWarning`) or ``"raise"`` (a :class:`FitError`) when
+            the fit does not converge.
+        verbose: print the solver's loss at every step.
+
+    Returns:
+        a :class:`FitResult`.
+    """
+    start_time = time.perf_counter()
+    check_types(atmosphere, config, units)
+    atmosphere._check_values()  # values swapped in with eqx.tree_at are checked here, not inside jit
+    names = _check_names(parameters)
+    if exposure not in EXPOSURES:
+        raise ValueError(f"exposure must be one of {EXPOSURES}, got {exposure!r}")
+    if residual not in RESIDUALS:
+        raise ValueError(f"residual must be one of {RESIDUALS}, got {residual!r}")
+    if huber_delta is not None and not (math.isfinite(huber_delta) and huber_delta > 0):
+        raise ValueError(f"huber_delta must be a positive number or None, got {huber_delta!r}")
+    if on_failure not in ("warn", "raise"):
+        raise ValueError(f"on_failure must be 'warn' or 'raise', got {on_failure!r}")
+    if not isinstance(max_steps, int) or max_steps < 1:
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    if "ground_albedo" in names and config.multiple_scattering == "none":
+        raise ValueError("ground_albedo has no effect with SkyConfig(multiple_scattering='none') (black ground); "
+                         "use multiple_scattering='isotropic' to fit it")
+    if fit_exposure and exposure == "none":
+        raise ValueError("fit_exposure=True needs exposure='common' or 'per_channel'")
+    solver = _make_solver(solver, rtol, atol, verbose)
+    dtype = jnp.result_type(float)
+
+    # Data, directions and mask as numpy, flattened to [samples, channels].
+    data = np.asarray(measured, dtype=np.float64)
+    if isinstance(view_directions, (str, PinholeCamera)):
+        if data.ndim != 3:
+            raise ValueError(f"measured must be an image [rows, cols, C] with a camera, got shape {data.shape}")
+        views, camera_mask = camera_directions(view_directions, data.shape[0], data.shape[1])
+    else:
+        views = np.asarray(view_directions, dtype=np.float64)
+        camera_mask = None
+    if views.ndim < 2 or views.shape[-1] != 3:
+        raise ValueError(f"view_directions must have shape [..., 3], got {views.shape}")
+    if data.ndim == views.ndim - 1:
+        data = data[..., None]  # one channel
+    if data.shape[:-1] != views.shape[:-1]:
+        raise ValueError(f"measured {data.shape} must be [..., C] over the view directions {views.shape[:-1]}")
+    sample_shape, channels = data.shape[:-1], data.shape[-1]
+    num_wavelengths = atmosphere.num_wavelengths
+    if channel_matrix is None:
+        if channels != num_wavelengths:
+            raise ValueError(f"measured has {channels} channels but the atmosphere {num_wavelengths} wavelengths; "
+                             "give channel_matrix [L, C]")
+        matrix = np.eye(num_wavelengths)
+    else:
+        matrix = np.asarray(channel_matrix, dtype=np.float64)
+        if matrix.shape != (num_wavelengths, channels) or not np.all(np.isfinite(matrix)):
+            raise ValueError(f"channel_matrix must be finite with shape [L, C] = ({num_wavelengths}, {channels}), "
+                             f"got {matrix.shape}")
+    valid = np.ones(data.shape, dtype=bool)
+    if mask is not None:
+        m = np.asarray(mask, dtype=bool)
+        if m.shape == sample_shape:
+            m = m[..., None]
+        try:
+            valid = valid & np.broadcast_to(m, data.shape)
+        except ValueError:
+            raise ValueError(f"mask must have shape {sample_shape} or {data.shape}, got {np.shape(mask)}") from None
+    if camera_mask is not None:
+        valid &= camera_mask[..., None]
+    norms = np.linalg.norm(views, axis=-1)
+    bad_views = ~np.isfinite(norms) | (norms < 1e-6)
+    if np.any(bad_views & valid.any(axis=-1)):
+        raise ValueError(f"view_directions must be finite, non-zero vectors ({int(bad_views.sum())} are not)")
+    not_finite = valid & ~np.isfinite(data)
+    if np.any(not_finite):
+        raise ValueError(f"measured holds {int(not_finite.sum())} non-finite (NaN or inf) values where the mask is "
+                         "valid; mask them out (mask=...)")
+    if residual == "log" and np.any(valid & (data <= 0)):
+        raise ValueError(f"residual='log' needs positive measured values; {int((valid & (data <= 0)).sum())} valid "
+                         "values are <= 0 (mask them out or use residual='linear')")
+    num_exposures = {"none": 0, "common": 1, "per_channel": channels}[exposure]
+    num_valid = int(valid.sum())
+    if num_valid <= len(names) + num_exposures:
+        raise ValueError(f"{num_valid} valid values cannot determine {len(names)} parameters and {num_exposures} "
+                         "exposures; give more data or fewer parameters")
+    if exposure == "per_channel" and np.any(valid.reshape(-1, channels).sum(axis=0) == 0):
+        raise ValueError("exposure='per_channel' needs valid values in every channel")
+
+    # Pack the samples with at least one valid channel, padded to a multiple of _PAD.
+    flat_views = views.reshape(-1, 3)
+    flat_data = data.reshape(-1, channels)
+    flat_valid = valid.reshape(-1, channels)
+    rows = np.flatnonzero(flat_valid.any(axis=1))
+    padded = int(math.ceil(len(rows) / _PAD) * _PAD)
+    pad = padded - len(rows)
+    packed_views = np.concatenate([flat_views[rows] / norms.reshape(-1)[rows, None], np.repeat(flat_views[rows[:1]] / norms.reshape(-1)[rows[:1], None], pad, axis=0)])
+    packed_valid = np.concatenate([flat_valid[rows], np.zeros((pad, channels), dtype=bool)])
+    packed_data = np.where(packed_valid, np.concatenate([flat_data[rows], np.ones((pad, channels))]), 1.0)
+    weights = packed_valid.astype(np.float64)
+    count = np.maximum(weights.sum(axis=0), 1.0)
+    channel_scale = np.sqrt((weights * packed_data**2).sum(axis=0) / count)
+    channel_scale = np.where(channel_scale > 0, channel_scale, 1.0)
+    channel_mean = np.abs((weights * packed_data).sum(axis=0) / count)
+    log_floor = 1e-6 * np.where(channel_mean > 0, channel_mean, 1.0)
+
+    # Sun and start values.
+    sun = np.asarray(sun_direction, dtype=np.float64)
+    if sun.shape != (3,) or not np.all(np.isfinite(sun)) or abs(np.linalg.norm(sun) - 1.0) > 1e-3:
+        raise ValueError(f"sun_direction must be a finite ENU unit vector of shape (3,), got {sun}")
+    sun_azimuth = math.atan2(sun[0], sun[1])
+    sun_elevation = math.atan2(sun[2], math.hypot(sun[0], sun[1]))
+    starts = []
+    for name in names:
+        if name == "sun_azimuth_offset_deg":
+            value = 0.0
+        elif name == "sun_elevation_deg":
+            value = math.degrees(sun_elevation)
+        elif name == "ground_albedo":
+            value = float(np.mean(np.asarray(atmosphere.ground_albedo)))
+        else:
+            value = float(np.asarray(getattr(atmosphere, name)))
+        _check_start(name, value)
+        starts.append(value)
+
+    setup = _Setup(names=names, config=config, units=units, exposure=exposure, fit_exposure=fit_exposure,
+                   residual=residual, huber_delta=None if huber_delta is None else float(huber_delta))
+    arrays = _Data(
+        atmosphere=canonical_atmosphere(atmosphere),
+        starts=jnp.asarray(starts, dtype=dtype).reshape(len(names)),
+        sun_azimuth_rad=jnp.asarray(sun_azimuth, dtype=dtype),
+        sun_elevation_rad=jnp.asarray(sun_elevation, dtype=dtype),
+        altitude_m=jnp.asarray(altitude_m, dtype=dtype),
+        views=jnp.asarray(packed_views, dtype=dtype),
+        measured=jnp.asarray(packed_data, dtype=dtype),
+        weights=jnp.asarray(weights, dtype=dtype),
+        channel_matrix=jnp.asarray(matrix, dtype=dtype),
+        channel_scale=jnp.asarray(channel_scale, dtype=dtype),
+        log_floor=jnp.asarray(log_floor, dtype=dtype),
+        log_exposure_start=jnp.zeros((num_exposures,), dtype=dtype),
+    )
+    altitude_value = float(np.asarray(altitude_m))
+    if not (math.isfinite(altitude_value) and altitude_value >= 0):
+        raise ValueError(f"altitude_m must be finite and >= 0 [m], got {altitude_value}")
+
+    x, log_k, result, num_steps, r, model, jacobian = _solve(setup, arrays, solver, max_steps)
+    x, log_k, r, model, jacobian = (np.asarray(a, dtype=np.float64) for a in (x, log_k, r, model, jacobian))
+    num_steps = int(num_steps)
+    success = bool(result == optx.RESULTS.successful)
+    message = "" if success else optx.RESULTS[result]
+    finite = all(np.all(np.isfinite(a)) for a in (x, log_k, r, model, jacobian))
+    if not finite:
+        message = (message + " " if message else "") + "non-finite values in the fitted parameters, residuals or Jacobian"
+
+    # Physical values and their covariance.
+    values, start, deriv = {}, {}, []
+    for i, name in enumerate(names):
+        value = float(_physical(name, x[i], starts[i])) if finite else float(starts[i])
+        values[name], start[name] = value, starts[i]
+        deriv.append(_derivative(name, value))
+    exposure_names = [] if exposure == "none" else (["exposure"] if num_exposures == 1 else
+                                                     [f"exposure[{c}]" for c in range(channels)])
+    scales = np.exp(log_k) if finite else np.ones(num_exposures)
+    for name, k in zip(exposure_names, scales):
+        values[name], start[name] = float(k), float("nan")
+        deriv.append(float(k))
+    all_names = tuple(names) + tuple(exposure_names)
+    dof = max(num_valid - len(all_names), 1)
+    cost = 0.5 * float(np.sum(r**2))
+    rms = math.sqrt(float(np.sum(r**2)) / num_valid)
+    covariance, correlation, condition = _covariance(jacobian if finite else None, float(np.sum(r**2)) / dof,
+                                                    np.asarray(deriv))
+    uncertainty = {n: float(math.sqrt(covariance[i, i])) if np.isfinite(covariance[i, i]) else float("inf")
+                   for i, n in enumerate(all_names)}
+    pairs = [(all_names[i], all_names[j], float(correlation[i, j]))
+             for i in range(len(all_names)) for j in range(i + 1, len(all_names))
+             if np.isfinite(correlation[i, j]) and abs(correlation[i, j]) > CORRELATION_LIMIT]
+
+    fitted_atmosphere, fitted_sun = _atmosphere_and_sun(setup, arrays, jnp.asarray(x if finite else np.zeros_like(x), dtype=dtype))
+    scale = np.ones(channels) if exposure == "none" else np.broadcast_to(scales, (channels,))
+    full_model = np.zeros((flat_data.shape[0], channels))
+    full_residuals = np.zeros((flat_data.shape[0], channels))
+    full_model[rows] = model[: len(rows)] * scale
+    full_residuals[rows] = r.reshape(padded, channels)[: len(rows)]
+    full_residuals[~flat_valid] = 0.0
+    converged = success and finite
+    fit_result = FitResult(
+        names=all_names, values=values, start=start, uncertainty=uncertainty, covariance=covariance,
+        correlation=correlation, degenerate_pairs=pairs, condition_number=condition, converged=converged,
+        result=result, message=message, num_steps=num_steps, cost=cost, rms=rms, num_samples=num_valid,
+        atmosphere=fitted_atmosphere, sun_direction=np.asarray(fitted_sun),
+        model=full_model.reshape(data.shape), residuals=full_residuals.reshape(data.shape), mask=valid,
+        exposure=np.asarray(scale, dtype=np.float64), wall_time_s=time.perf_counter() - start_time,
+    )
+    if not converged:
+        text = f"skyjax.fit did not converge after {num_steps} steps: {message}"
+        if on_failure == "raise":
+            raise FitError(text)
+        warnings.warn(text, FitWarning, stacklevel=2)
+    return fit_result
+
+
+def _covariance(jacobian, s2, deriv):
+    """Covariance and correlation in physical units and the condition number (module docstring).
+
+    ``jacobian [n, K]`` in the solver's coordinates; ``s2`` the residual variance; ``deriv [K]``
+    the physical derivative ``dp/dx``. A (numerically) singular ``J^T J`` gives infinite
+    variances for the coordinates in its null space, never NaN.
+    """
+    k = deriv.shape[0]
+    if jacobian is None:
+        full = np.full((k, k), np.inf)
+        return full, np.full((k, k), np.nan), float("inf")
+    jtj = jacobian.T @ jacobian
+    diag = np.sqrt(np.diag(jtj))
+    if np.any(diag == 0):  # a parameter with no effect on any residual
+        cov_x = np.full((k, k), np.inf)
+        condition = float("inf")
+    else:
+        scaled = jtj / np.outer(diag, diag)
+        eig, vec = np.linalg.eigh(scaled)
+        condition = float(eig[-1] / eig[0]) if eig[0] > 0 else float("inf")
+        singular = eig[0] <= 1e-12 * eig[-1]
+        inverse = 1.0 / np.where(singular & (eig <= 1e-12 * eig[-1]), np.inf, eig)  # pseudo-inverse
+        cov_scaled = (vec * inverse) @ vec.T
+        cov_x = s2 * cov_scaled / np.outer(diag, diag)
+        if singular:
+            condition = float("inf")
+            # The correlations of the pseudo-inverse still name the parameters that trade off.
+            sd = np.sqrt(np.maximum(np.diag(cov_scaled), 1e-300))
+            return (np.full((k, k), np.inf), np.clip(cov_scaled / np.outer(sd, sd), -1.0, 1.0), condition)
+    cov = cov_x * np.outer(deriv, deriv)
+    if not np.all(np.isfinite(cov)):
+        corr = np.eye(k)
+        return cov, corr, condition
+    sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    corr = np.clip(cov / np.outer(sd, sd), -1.0, 1.0)
+    return cov, corr, condition

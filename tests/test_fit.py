@@ -1,0 +1,153 @@
+"""skyjax.fit: parameters recovered from synthetic skies, degeneracies reported, failures said.
+
+Synthetic data: the alien planet's sky rendered with known parameters, times an unknown exposure
+per channel, with 1 % multiplicative Gaussian noise. Multiplicative noise is homoscedastic in
+log radiance, so these fits use ``residual="log"`` (with linear residuals the bright aureole
+pixels carry most of the noise and most of the weight). All fits of one setup share one
+compilation (module-scoped data, same padded sizes), which keeps this file fast.
+"""
+
+import equinox as eqx
+import numpy as np
+import pytest
+
+import skyjax
+from skyjax._fit import FIT_TRACE_COUNTS
+
+from conftest import alien_atmosphere
+
+CONFIG = skyjax.SkyConfig(map_shape=(8, 16), shell_count=12, transmittance_shape=(32, 64))
+SUN = skyjax.sun_direction(150.0, 20.0)
+VIEWS = np.asarray(skyjax.equirectangular_directions(32, 16)[0])  # the whole sphere, 16 x 32
+SKY = VIEWS[..., 2] > 0  # the upper half: what a camera on the ground sees of the sky
+EXPOSURE = np.array([3.7, 2.1, 5.0])  # unknown to the fit
+TRUTH = dict(aerosol_density=2.0, mie_scale_height_m=1500.0, rayleigh_scale_height_m=11_000.0)
+START = dict(aerosol_density=3.0, mie_scale_height_m=1050.0, rayleigh_scale_height_m=16_500.0)  # x1.5, x0.7, x1.5
+NAMES = ("aerosol_density", "mie_scale_height_m", "rayleigh_scale_height_m")
+
+
+def synthetic(altitude_m, seed, atmosphere=None):
+    atmosphere = atmosphere or alien_atmosphere(**TRUTH)
+    clean = np.asarray(skyjax.radiance(atmosphere, SUN, VIEWS, CONFIG, altitude_m=altitude_m))
+    noise = 1.0 + 0.01 * np.random.default_rng(seed).standard_normal(clean.shape)
+    return clean * EXPOSURE * noise
+
+
+def fit3(measured, altitude_m, mask=None, **start):
+    return skyjax.fit(alien_atmosphere(**{**START, **start}), SUN, VIEWS, measured, CONFIG, parameters=NAMES,
+                      mask=mask, altitude_m=altitude_m, residual="log", exposure="per_channel")
+
+
+@pytest.fixture(scope="module")
+def from_altitude():
+    """A viewer at 1000 m sees the aerosol layer from inside: above and below the horizon."""
+    return fit3(synthetic(1000.0, seed=0), 1000.0)
+
+
+def test_recovers_parameters_and_exposure_from_altitude(from_altitude):
+    r = from_altitude
+    assert r.converged and r.message == ""
+    # Tolerances of the issue (2 % density, 5 % scale heights); the reported 1-sigma uncertainties
+    # are 0.2 % and below, so these bounds are loose for 1 % noise on 1536 values.
+    assert r.values["aerosol_density"] == pytest.approx(TRUTH["aerosol_density"], rel=0.02)
+    assert r.values["mie_scale_height_m"] == pytest.approx(TRUTH["mie_scale_height_m"], rel=0.05)
+    assert r.values["rayleigh_scale_height_m"] == pytest.approx(TRUTH["rayleigh_scale_height_m"], rel=0.05)
+    np.testing.assert_allclose(r.exposure, EXPOSURE, rtol=0.02)
+    # The uncertainty is honest: the truth lies within 4 sigma of every fitted value.
+    for name in NAMES:
+        assert abs(r.values[name] - TRUTH[name]) < 4 * r.uncertainty[name], name
+    # The noise is 1 % in log radiance: the RMS residual says so (within 10 %).
+    assert r.rms == pytest.approx(0.01, rel=0.1)
+    assert not r.degenerate_pairs[:1] or "aerosol_density" not in r.degenerate_pairs[0][:2]
+    assert 1 <= r.num_steps < 64 and np.isfinite(r.condition_number)
+    assert r.residuals.shape == r.model.shape == VIEWS.shape[:2] + (3,)
+
+
+def test_density_and_scale_height_are_degenerate_from_the_ground():
+    # From the ground, the sky alone fixes the aerosol column (density x scale height) but hardly
+    # how it is split: the fit must say so (a flagged pair, large uncertainties) and still cover
+    # the truth with its uncertainty rather than wander off.
+    measured = synthetic(10.0, seed=1)
+    measured[~SKY] = np.nan  # masked values may hold anything: they never reach the solver
+    r = fit3(measured, 10.0, mask=SKY)
+    assert r.converged and np.all(r.residuals[~SKY] == 0)
+    pairs = {(a, b): c for a, b, c in r.degenerate_pairs}
+    assert pairs[("aerosol_density", "mie_scale_height_m")] < -0.95
+    assert r.uncertainty["aerosol_density"] / r.values["aerosol_density"] > 0.03  # vs 0.2 % from 1000 m
+    for name in NAMES:
+        assert abs(r.values[name] - TRUTH[name]) < 4 * r.uncertainty[name], name
+    column = r.values["aerosol_density"] * r.values["mie_scale_height_m"]
+    assert column == pytest.approx(TRUTH["aerosol_density"] * TRUTH["mie_scale_height_m"], rel=0.02)
+    # The Rayleigh scale height trades off against the per-channel exposure (both set the
+    # brightness per wavelength; only the horizon's shape tells them apart).
+    assert any("rayleigh_scale_height_m" in (a, b) and b.startswith("exposure") for a, b in pairs)
+
+
+def test_new_data_and_start_values_do_not_recompile(from_altitude):
+    # from_altitude compiled this setup; new data, a new mask and new start values of the same
+    # padded size (512 samples) must reuse it.
+    before = dict(FIT_TRACE_COUNTS)
+    r = fit3(synthetic(1000.0, seed=5), 1000.0, mask=SKY, aerosol_density=1.3)
+    fit3(synthetic(1000.0, seed=6), 1000.0, mie_scale_height_m=2000.0)
+    assert dict(FIT_TRACE_COUNTS) == before
+    assert before["solve"] >= 1 and before["residual"] >= 1 and r.converged
+
+
+def test_free_exposure_is_degenerate_with_air_density():
+    # With the exposure of each channel free, a denser atmosphere (air and aerosol together) is
+    # nearly a brighter exposure (the sky is optically thin away from the horizon): reported as
+    # large correlations. (Air density alone against free exposures: -0.91 to -0.95 here.)
+    truth = alien_atmosphere(**TRUTH)
+    start = eqx.tree_at(lambda a: a.rayleigh_density, truth, 1.5)
+    r = skyjax.fit(start, SUN, VIEWS, synthetic(10.0, seed=2, atmosphere=truth), CONFIG,
+                   parameters=["rayleigh_density", "aerosol_density"], mask=SKY, residual="log",
+                   exposure="per_channel", fit_exposure=True)
+    assert r.converged
+    correlations = [c for a, b, c in r.degenerate_pairs if a == "rayleigh_density" and b.startswith("exposure")]
+    assert len(correlations) == 3 and all(c < -0.95 for c in correlations)
+    assert r.condition_number > 1e3
+    assert abs(r.values["rayleigh_density"] - 1.0) < 4 * r.uncertainty["rayleigh_density"]
+    assert abs(r.values["aerosol_density"] - TRUTH["aerosol_density"]) < 4 * r.uncertainty["aerosol_density"]
+
+
+def test_too_few_steps_is_reported_not_converged():
+    measured = synthetic(10.0, seed=3)
+    with pytest.warns(skyjax.FitWarning, match="did not converge"):
+        r = skyjax.fit(alien_atmosphere(aerosol_density=4.0), SUN, VIEWS, measured / EXPOSURE, CONFIG,
+                       parameters="aerosol_density", mask=SKY, exposure="none", max_steps=1, solver="dogleg")
+    assert not r.converged and r.num_steps == 1 and "maximum number of steps" in r.message
+    with pytest.raises(skyjax.FitError, match="did not converge"):
+        skyjax.fit(alien_atmosphere(aerosol_density=4.0), SUN, VIEWS, measured / EXPOSURE, CONFIG,
+                   parameters="aerosol_density", mask=SKY, exposure="none", max_steps=1, solver="dogleg",
+                   on_failure="raise")
+
+
+def _fit_args(**changes):
+    args = dict(atmosphere=alien_atmosphere(), sun_direction=SUN, view_directions=VIEWS,
+                measured=np.ones(VIEWS.shape[:2] + (3,)), config=CONFIG)
+    args.update(changes)
+    return args
+
+
+@pytest.mark.parametrize(
+    "changes, words",
+    [
+        (dict(parameters=["aerosol_densty"]), ["aerosol_densty", "mie_scale_height_m", "sun_azimuth_offset_deg"]),
+        (dict(parameters="mie_g,mie_g"), ["distinct"]),
+        (dict(measured=np.full(VIEWS.shape[:2] + (3,), np.nan)), ["non-finite", "mask"]),
+        (dict(measured=-np.ones(VIEWS.shape[:2] + (3,)), residual="log"), ["positive"]),
+        (dict(measured=np.ones(VIEWS.shape[:2] + (2,))), ["channel_matrix"]),
+        (dict(mask=np.ones((3, 3), bool)), ["mask must have shape"]),
+        (dict(atmosphere=alien_atmosphere(aerosol_density=0.0)), ["aerosol_density", "> 0"]),
+        (dict(parameters="ground_albedo"), ["ground_albedo", "isotropic"]),
+        (dict(exposure="auto"), ["exposure", "per_channel"]),
+        (dict(solver="newton"), ["solver", "dogleg"]),
+        (dict(mask=np.zeros(VIEWS.shape[:2], bool)), ["valid values"]),
+        (dict(sun_direction=[0.0, 0.0, 2.0]), ["sun_direction"]),
+    ],
+)
+def test_bad_input_is_refused_by_name(changes, words):
+    with pytest.raises(ValueError) as info:
+        skyjax.fit(**_fit_args(**changes))
+    for word in words:
+        assert word in str(info.value)
