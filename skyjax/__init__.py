@@ -24,6 +24,7 @@ from ._colour import (
     linear_srgb_from_xyz as linear_srgb_from_xyz,
     luminance as luminance,
     solar_irradiance as solar_irradiance,
+    spectrum_to_linear_srgb_matrix as spectrum_to_linear_srgb_matrix,
     spectrum_to_xyz_matrix as spectrum_to_xyz_matrix,
     xyz_from_spectrum as xyz_from_spectrum,
 )
@@ -66,6 +67,7 @@ from ._image import (
 from ._io import (
     preview_from_spectrum as preview_from_spectrum,
     read_exr as read_exr,
+    read_png as read_png,
     tonemap as tonemap,
     write_exr as write_exr,
     write_png as write_png,

@@ -144,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="skies computed together per device, in [1, 4096]")
     batch.add_argument("--contact-sheet", action="store_true", help="also write contact_sheet.png (common exposure)")
     batch.add_argument("--output", "-o", default="skies", help="output folder (created; a rerun resumes)")
+    _add_fit_parser(sub)
     return parser
 
 
@@ -305,6 +306,211 @@ def _contact_sheet(folder, manifest, exposure):
     skyjax.write_png(os.path.join(folder, "contact_sheet.png"), skyjax.tonemap(sheet, exposure=exposure))
 
 
+FIT_HELP = """Fit atmospheric parameters to a linear HDR sky image (OpenEXR, RGB or spectral channels).
+
+The model is the diffuse sky (the sun's disk is excluded with --sun-exclusion); an unknown exposure
+and white balance (one scale per channel) are eliminated in closed form unless --exposure says
+otherwise. For RGB images the model's spectrum is projected on linear sRGB with the CIE 1931
+observer. Prints a results table and writes OUTPUT (JSON: fitted values, 1-sigma uncertainties,
+correlations, solver result) and, beside it, the residual image (EXR, one channel per image
+channel, and a PNG: red where the model is too bright, blue where too dark). Angles in degrees,
+altitude in metres."""
+
+
+def _camera(text):
+    """``equirect``, ``fisheye`` or ``pinhole:FOV,YAW,PITCH,ROLL`` [deg]."""
+    if text in ("equirect", "equirectangular"):
+        return "equirectangular"
+    if text == "fisheye":
+        return "fisheye"
+    if text.startswith("pinhole:"):
+        try:
+            fov, yaw, pitch, roll = (float(v) for v in text.split(":", 1)[1].split(","))
+        except ValueError:
+            fov = float("nan")
+        if not (0.0 < fov < 180.0 and all(math.isfinite(v) for v in (yaw, pitch, roll))):
+            raise argparse.ArgumentTypeError(
+                f"--camera pinhole:FOV,YAW,PITCH,ROLL needs FOV in (0, 180) deg and finite angles [deg], got {text!r}")
+        return ("pinhole", fov, yaw, pitch, roll)
+    raise argparse.ArgumentTypeError(f"--camera must be 'equirect', 'fisheye' or 'pinhole:FOV,YAW,PITCH,ROLL', got {text!r}")
+
+
+def _fit_names(text):
+    from ._fit import FIT_PARAMETERS
+
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in FIT_PARAMETERS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f"--fit must be a comma list of {', '.join(FIT_PARAMETERS)}; got {text!r}")
+    return tuple(names)
+
+
+def _add_fit_parser(sub):
+    p = sub.add_parser("fit", help="fit atmospheric parameters to an HDR sky image", description=FIT_HELP,
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("image", help="linear HDR image (OpenEXR with R, G, B or spectral channels)")
+    p.add_argument("--camera", type=_camera, default="equirectangular",
+                   help="'equirect' (row 0 at the zenith, columns from north clockwise), 'fisheye' (equidistant, "
+                        "zenith at the centre, north up) or 'pinhole:FOV,YAW,PITCH,ROLL' [deg]")
+    p.add_argument("--sun-elevation", type=_range_type("--sun-elevation", -90.0, 90.0), required=True,
+                   help="sun elevation above the horizon [deg], in [-90, 90]")
+    p.add_argument("--sun-azimuth", type=_range_type("--sun-azimuth", -360.0, 360.0), required=True,
+                   help="sun azimuth, clockwise from north in the camera's frame [deg], in [-360, 360]")
+    p.add_argument("--mask", default=None,
+                   help="mask image (PNG or EXR, nonzero = valid sky) of the image's size; default: every pixel with "
+                        "finite positive values")
+    p.add_argument("--fit", type=_fit_names, default=("aerosol_density", "mie_scale_height_m"),
+                   help="parameters to fit (comma list)")
+    p.add_argument("--downsample", type=_range_type("--downsample", 1, 64, int), default=1,
+                   help="average blocks of N x N pixels first (a pixel is kept when its whole block is valid), in [1, 64]")
+    p.add_argument("--sun-exclusion", type=_range_type("--sun-exclusion", 0.0, 90.0), default=5.0,
+                   help="leave out pixels within this angle of the sun (disk and flare) [deg], in [0, 90]")
+    p.add_argument("--altitude", type=_range_type("--altitude", 0.0, 1.0e8), default=10.0,
+                   help="viewer altitude above the ground [m], in [0, 1e8]")
+    p.add_argument("--aerosol-density", type=_range_type("--aerosol-density", 0.0, 1000.0, low_open=True), default=1.0,
+                   help="start (or fixed) aerosol density multiplier, in (0, 1000]")
+    p.add_argument("--mie-scale-height", type=_range_type("--mie-scale-height", 1.0, 1.0e5), default=1200.0,
+                   help="start (or fixed) aerosol scale height [m], in [1, 1e5]")
+    p.add_argument("--mie-g", type=_range_type("--mie-g", -0.99, 0.99), default=0.8,
+                   help="start (or fixed) aerosol asymmetry g, in [-0.99, 0.99]")
+    p.add_argument("--ground-albedo", type=_range_type("--ground-albedo", 0.001, 0.999), default=0.1,
+                   help="start (or fixed) ground albedo, in [0.001, 0.999]")
+    p.add_argument("--wavelengths", type=_wavelengths, default="rgb",
+                   help="model wavelengths: 'rgb' (680, 550, 440 nm), 'spectral:N' or a comma list [nm]")
+    p.add_argument("--shells", type=_range_type("--shells", 2, 10000, int), default=24,
+                   help="number of sampling shells, in [2, 10000]")
+    p.add_argument("--multiple-scattering", choices=("isotropic", "none"), default="isotropic",
+                   help="'isotropic': all orders >= 2 (real skies need them); 'none': single scattering")
+    p.add_argument("--exposure", choices=("per_channel", "common", "none"), default="per_channel",
+                   help="unknown scale: per channel (exposure and white balance), common, or none (absolute data)")
+    p.add_argument("--residual", choices=("log", "linear"), default="log",
+                   help="'log': relative errors at every brightness; 'linear': (model - data) / channel RMS")
+    p.add_argument("--huber", type=_range_type("--huber", 0.0, 1.0e6, low_open=True), default=None,
+                   help="Huber loss threshold (robust to outliers), in units of the residual, in (0, 1e6]")
+    p.add_argument("--solver", choices=("levenberg_marquardt", "gauss_newton", "dogleg"), default="levenberg_marquardt")
+    p.add_argument("--max-steps", type=_range_type("--max-steps", 1, 10000, int), default=64,
+                   help="most solver steps, in [1, 10000]")
+    p.add_argument("--verbose", action="store_true", help="print the loss at every solver step")
+    p.add_argument("--output", "-o", default="fit.json", help="output JSON path; the residual EXR and PNG go beside it")
+
+
+def _read_image(path, what):
+    import skyjax
+
+    if not os.path.isfile(path):
+        raise ValueError(f"{what} not found: {path}")
+    if path.lower().endswith(".png"):
+        return skyjax.read_png(path).astype(np.float64), None
+    try:
+        channels, _ = skyjax.read_exr(path)
+    except Exception as error:  # OpenEXR raises several types for unreadable files
+        raise ValueError(f"cannot read {what} {path}: {error}") from None
+    if "spectral" in channels:
+        return channels["spectral"].astype(np.float64), channels["wavelengths_nm"]
+    if "RGB" in channels:
+        return channels["RGB"].astype(np.float64), None
+    first = sorted(channels)[0]
+    return channels[first][..., None].astype(np.float64), None
+
+
+def downsample(image, valid, factor):
+    """Block means of ``factor x factor`` pixels ``[rows / f, cols / f, C]``; a block is valid when
+    all its pixels are (rows and columns beyond a whole block are dropped)."""
+    if factor == 1:
+        return image, valid
+    rows, cols = image.shape[0] // factor, image.shape[1] // factor
+    blocks = image[: rows * factor, : cols * factor].reshape(rows, factor, cols, factor, -1)
+    ok = valid[: rows * factor, : cols * factor].reshape(rows, factor, cols, factor).all(axis=(1, 3))
+    mean = np.where(ok[..., None], np.nan_to_num(blocks).mean(axis=(1, 3)), 0.0)
+    return mean, ok
+
+
+def _residual_preview(residuals, mask, rms):
+    """8-bit diverging map of the channel-mean residual: red model too bright, blue too dark, grey
+    masked; full colour at 3 x the RMS residual."""
+    mean = residuals.mean(axis=-1)
+    t = np.clip(mean / (3.0 * max(rms, 1e-12)), -1.0, 1.0)
+    white = np.ones(mean.shape + (3,))
+    red, blue = np.array([0.85, 0.1, 0.1]), np.array([0.1, 0.2, 0.85])
+    img = np.where(t[..., None] > 0, white + t[..., None] * (red - white), white - t[..., None] * (blue - white))
+    img = np.where(mask[..., None], img, 0.35)
+    return np.round(img * 255).astype(np.uint8)
+
+
+def _fit(args) -> int:
+    import skyjax
+
+    from ._fit import camera_directions
+
+    if not args.output.lower().endswith(".json"):
+        print(f"skyjax fit: error: --output must end in .json, got {args.output!r}", file=sys.stderr)
+        return 2
+    try:
+        image, image_wavelengths = _read_image(args.image, "IMAGE")
+        valid = np.all(np.isfinite(image) & (image > 0), axis=-1)
+        if args.mask is not None:
+            mask_image, _ = _read_image(args.mask, "--mask")
+            if mask_image.shape[:2] != image.shape[:2]:
+                raise ValueError(f"--mask is {mask_image.shape[1]} x {mask_image.shape[0]} pixels but IMAGE is "
+                                 f"{image.shape[1]} x {image.shape[0]}")
+            valid &= np.any(np.nan_to_num(mask_image) != 0, axis=-1)
+        image, valid = downsample(image, valid, args.downsample)
+        rows, cols = image.shape[:2]
+        if isinstance(args.camera, tuple):
+            _, fov, yaw, pitch, roll = args.camera
+            camera = skyjax.PinholeCamera(fov_deg=fov, yaw_deg=yaw, pitch_deg=pitch, roll_deg=roll, width=cols, height=rows)
+        else:
+            camera = args.camera
+        views, camera_mask = camera_directions(camera, rows, cols)
+    except ValueError as error:
+        print(f"skyjax fit: error: {error}", file=sys.stderr)
+        return 2
+    sun = skyjax.sun_direction(args.sun_azimuth, args.sun_elevation)
+    if args.sun_exclusion > 0:
+        valid &= views @ np.asarray(sun, dtype=np.float64) < math.cos(math.radians(args.sun_exclusion))
+    valid &= camera_mask
+    wavelengths = args.wavelengths if isinstance(args.wavelengths, tuple) else _wavelengths(args.wavelengths)
+    if image_wavelengths is not None:
+        wavelengths, matrix, units = tuple(float(w) for w in image_wavelengths), None, "absolute"
+    else:
+        matrix, units = skyjax.spectrum_to_linear_srgb_matrix(wavelengths), "absolute"
+    atmosphere = skyjax.Atmosphere.earth(wavelengths, aerosol_density=args.aerosol_density,
+                                         mie_scale_height_m=args.mie_scale_height, mie_g=args.mie_g,
+                                         ground_albedo=args.ground_albedo)
+    config = skyjax.SkyConfig(shell_count=args.shells, multiple_scattering=args.multiple_scattering)
+    print(f"skyjax fit: {cols} x {rows} pixels ({int(valid.sum())} valid), fitting {', '.join(args.fit)} ...",
+          file=sys.stderr, flush=True)
+    try:
+        result = skyjax.fit(atmosphere, sun, views, image, config, parameters=args.fit, mask=valid,
+                            altitude_m=args.altitude, units=units, channel_matrix=matrix, exposure=args.exposure,
+                            residual=args.residual, huber_delta=args.huber, solver=args.solver,
+                            max_steps=args.max_steps, verbose=args.verbose)
+    except ValueError as error:
+        print(f"skyjax fit: error: {error}", file=sys.stderr)
+        return 2
+    print(result.table())
+    base = os.path.splitext(args.output)[0]
+    payload = {
+        "image": os.path.abspath(args.image), "mask": args.mask and os.path.abspath(args.mask),
+        "camera": args.camera if isinstance(args.camera, str) else list(args.camera),
+        "pixels": [rows, cols], "downsample": args.downsample, "sun_azimuth_deg": args.sun_azimuth,
+        "sun_elevation_deg": args.sun_elevation, "sun_exclusion_deg": args.sun_exclusion,
+        "viewer_altitude_m": args.altitude, "wavelengths_nm": list(wavelengths), "residual": args.residual,
+        "huber_delta": args.huber, "exposure": args.exposure, "solver": args.solver,
+        "config": config.to_dict(), "result": result.to_dict(),
+        "fitted_atmosphere": result.atmosphere.to_dict(), "skyjax_version": skyjax.__version__,
+    }
+    residuals = np.where(result.mask, result.residuals, 0.0)
+    channels = residuals.shape[-1]
+    rgb = residuals if channels == 3 else np.repeat(residuals.mean(axis=-1, keepdims=True), 3, axis=-1)
+    skyjax.write_exr(base + "_residual.exr", rgb, metadata={"what": f"fit residuals ({args.residual}) per channel",
+                                                             "rms": result.rms})
+    skyjax.write_png(base + "_residual.png", _residual_preview(residuals, result.mask.any(axis=-1), result.rms))
+    _write_json_atomic(args.output, payload)
+    print(f"wrote {args.output}, {base}_residual.exr and {base}_residual.png")
+    return 0 if result.converged else 1
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -315,6 +521,8 @@ def main(argv=None) -> int:
         return _render(args)
     if args.command == "batch":
         return _batch(args)
+    if args.command == "fit":
+        return _fit(args)
     return 2
 
 

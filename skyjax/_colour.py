@@ -93,6 +93,12 @@ def linear_srgb_from_xyz(xyz):
     return xyz @ jnp.asarray(XYZ_TO_LINEAR_SRGB.T, dtype=jnp.result_type(xyz))
 
 
+def spectrum_to_linear_srgb_matrix(wavelengths_nm) -> np.ndarray:
+    """The matrix ``M [L, 3]`` with ``linear sRGB = spectrum @ M`` (CIE 1931, then XYZ -> sRGB D65);
+    e.g. the ``channel_matrix`` of :func:`skyjax.fit` for an sRGB photograph."""
+    return spectrum_to_xyz_matrix(wavelengths_nm) @ XYZ_TO_LINEAR_SRGB.T
+
+
 def linear_srgb_from_spectrum(spectral_radiance, wavelengths_nm):
     """Linear sRGB ``[..., 3]`` of spectral radiance ``[..., L]``, in the spectrum's units x nm."""
     return linear_srgb_from_xyz(xyz_from_spectrum(spectral_radiance, wavelengths_nm))

@@ -160,6 +160,61 @@ def write_png(path, image_uint8):
             f.write(png)
 
 
+def read_png(path) -> np.ndarray:
+    """Read an 8-bit PNG (grey, grey + alpha, RGB or RGBA; not interlaced) as uint8 ``[rows, cols, channels]``.
+
+    A small reader for masks (no dependency beyond zlib): it undoes the five PNG row filters.
+    """
+    path = os.fspath(path)
+    with open(path, "rb") as f:
+        raw = f.read()
+    if raw[:8] != b"\x89PNG\r\n\x1a\n":
+        raise ValueError(f"{path} is not a PNG file")
+    pos, idat, header = 8, [], None
+    while pos < len(raw):
+        (length,) = struct.unpack(">I", raw[pos:pos + 4])
+        kind, data = raw[pos + 4:pos + 8], raw[pos + 8:pos + 8 + length]
+        if kind == b"IHDR":
+            header = struct.unpack(">IIBBBBB", data)
+        elif kind == b"IDAT":
+            idat.append(data)
+        pos += 12 + length
+    if header is None:
+        raise ValueError(f"{path}: PNG without IHDR")
+    cols, rows, depth, colour, _, _, interlace = header
+    channels = {0: 1, 4: 2, 2: 3, 6: 4}.get(colour)
+    if depth != 8 or channels is None or interlace:
+        raise ValueError(f"{path}: only 8-bit, non-interlaced grey/RGB(A) PNGs are read "
+                         f"(bit depth {depth}, colour type {colour}, interlace {interlace})")
+    data = np.frombuffer(zlib.decompress(b"".join(idat)), dtype=np.uint8).reshape(rows, 1 + cols * channels)
+    out = np.zeros((rows, cols * channels), dtype=np.int32)
+    prev = np.zeros(cols * channels, dtype=np.int32)
+    bpp = channels
+    for i in range(rows):
+        kind, line = data[i, 0], data[i, 1:].astype(np.int32)
+        if kind == 0:
+            cur = line
+        elif kind == 2:
+            cur = (line + prev) & 255
+        else:  # Sub, Average and Paeth depend on the pixel to the left: byte by byte
+            cur = np.zeros_like(line)
+            for j in range(line.size):
+                left = cur[j - bpp] if j >= bpp else 0
+                up, corner = prev[j], (prev[j - bpp] if j >= bpp else 0)
+                if kind == 1:
+                    pred = left
+                elif kind == 3:
+                    pred = (left + up) // 2
+                else:
+                    p = left + up - corner
+                    pa, pb, pc = abs(p - left), abs(p - up), abs(p - corner)
+                    pred = left if pa <= pb and pa <= pc else (up if pb <= pc else corner)
+                cur[j] = (line[j] + pred) & 255
+        out[i] = cur
+        prev = cur
+    return out.astype(np.uint8).reshape(rows, cols, channels)
+
+
 def preview_from_spectrum(spectral_radiance, wavelengths_nm, *, mask=None, exposure=None) -> np.ndarray:
     """Tone-mapped 8-bit sRGB preview of absolute spectral radiance ``[rows, cols, L]``."""
     rgb = np.asarray(linear_srgb_from_spectrum(np.asarray(spectral_radiance), wavelengths_nm))

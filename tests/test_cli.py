@@ -1,5 +1,7 @@
 """The command line: defaults that work, and bad input refused with a clear message."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -55,3 +57,65 @@ def test_bad_input_is_refused_naming_the_option(tmp_path, monkeypatch, capsys, a
 def test_output_must_be_exr(tmp_path, capsys):
     assert main(["render", "-o", str(tmp_path / "x.png")]) == 2
     assert "--output" in capsys.readouterr().err
+
+
+def _sky_exr(path, aerosol_density, exposure):
+    """A tiny equirectangular sky as the CLI's fit models it (RGB wavelengths, 12 shells, single
+    scattering to keep the test's compilation short, linear sRGB), times an exposure unknown to the fit."""
+    atm = skyjax.Atmosphere.earth(aerosol_density=aerosol_density)
+    config = skyjax.SkyConfig(shell_count=12)
+    sun = skyjax.sun_direction(120.0, 25.0)
+    image = skyjax.render_image(atm, sun, config, width=32, height=16, units="absolute")
+    rgb = np.asarray(image.radiance) @ skyjax.spectrum_to_linear_srgb_matrix(atm.wavelengths_nm)
+    skyjax.write_exr(path, rgb * exposure)
+
+
+def test_fit_recovers_aerosol_density_from_an_image(tmp_path, capsys):
+    image = tmp_path / "sky.exr"
+    _sky_exr(image, aerosol_density=2.5, exposure=7.0)
+    mask = np.zeros((16, 32, 3), np.uint8)
+    mask[:8] = 255  # the sky half; the (black) ground below is left out
+    skyjax.write_png(tmp_path / "mask.png", mask)
+    out = tmp_path / "fit.json"
+    code = main(["fit", str(image), "--camera", "equirect", "--sun-elevation", "25", "--sun-azimuth", "120",
+                 "--mask", str(tmp_path / "mask.png"), "--fit", "aerosol_density", "--shells", "12",
+                 "--multiple-scattering", "none",
+                 "--sun-exclusion", "0", "-o", str(out)])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "aerosol_density" in printed and "converged" in printed
+    result = json.loads(out.read_text())["result"]
+    # Noise-free data of the same model: only the solver's tolerance and float32 limit the match.
+    assert result["values"]["aerosol_density"] == pytest.approx(2.5, rel=1e-3)
+    assert result["converged"] and result["num_samples"] == 8 * 32 * 3
+    residual, _ = skyjax.read_exr(tmp_path / "fit_residual.exr")
+    assert residual["RGB"].shape == (16, 32, 3) and np.all(residual["RGB"][8:] == 0)
+    assert skyjax.read_png(tmp_path / "fit_residual.png").shape == (16, 32, 3)
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--camera", "pinhole:200,0,0,0"], ["--camera", "(0, 180)"]),
+        (["--camera", "cube"], ["--camera", "equirect"]),
+        (["--fit", "aerosol"], ["--fit", "aerosol_density"]),
+        (["--sun-exclusion", "-1"], ["--sun-exclusion", "[0.0, 90.0]"]),
+    ],
+)
+def test_fit_bad_options_are_refused_by_name(tmp_path, capsys, argv, words):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["fit", str(tmp_path / "none.exr"), "--sun-elevation", "20", "--sun-azimuth", "0", *argv])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert all(word in err for word in words)
+
+
+def test_fit_missing_image_and_mismatched_mask(tmp_path, capsys):
+    assert main(["fit", str(tmp_path / "none.exr"), "--sun-elevation", "20", "--sun-azimuth", "0"]) == 2
+    assert "IMAGE not found" in capsys.readouterr().err
+    _sky_exr(tmp_path / "sky.exr", 1.0, 1.0)
+    skyjax.write_png(tmp_path / "mask.png", np.ones((4, 4, 3), np.uint8))
+    assert main(["fit", str(tmp_path / "sky.exr"), "--sun-elevation", "20", "--sun-azimuth", "0",
+                 "--mask", str(tmp_path / "mask.png"), "-o", str(tmp_path / "f.json")]) == 2
+    assert "--mask is 4 x 4" in capsys.readouterr().err
+    assert not (tmp_path / "f.json").exists()
