@@ -465,8 +465,8 @@ def fit(
     residual: str = "linear",
     huber_delta: float | None = None,
     solver="levenberg_marquardt",
-    rtol: float = 1e-5,
-    atol: float = 1e-7,
+    rtol: float = 1e-4,
+    atol: float = 1e-4,
     max_steps: int = 64,
     on_failure: str = "warn",
     verbose: bool = False,
@@ -500,7 +500,10 @@ def fit(
         residual: ``"linear"`` or ``"log"``; ``huber_delta``: robust loss threshold (in units of
             ``r``), None for plain least squares.
         solver: ``"levenberg_marquardt"``, ``"gauss_newton"``, ``"dogleg"`` or an optimistix
-            least-squares solver; ``rtol`` / ``atol`` its tolerances on the coordinates ``x``.
+            least-squares solver; ``rtol`` / ``atol`` its tolerances on the coordinates ``x`` (of
+            order one: 1e-4 is a relative change of 1e-4 in a parameter, far below any
+            uncertainty a sky determines) and on the cost. Tighter tolerances meet float32's
+            rounding of the cost and only add steps.
         max_steps: most solver steps.
         on_failure: ``"warn"`` (a :class:`FitWarning`) or ``"raise"`` (a :class:`FitError`) when
             the fit does not converge.

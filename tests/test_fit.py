@@ -8,10 +8,13 @@ compilation (module-scoped data, same padded sizes), which keeps this file fast.
 """
 
 import equinox as eqx
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import skyjax
+from skyjax import _fit
 from skyjax._fit import FIT_TRACE_COUNTS
 
 from conftest import alien_atmosphere
@@ -151,3 +154,42 @@ def test_bad_input_is_refused_by_name(changes, words):
         skyjax.fit(**_fit_args(**changes))
     for word in words:
         assert word in str(info.value)
+
+
+def test_residual_jacobian_matches_finite_differences(x64):
+    # The solver's forward-mode Jacobian of the residuals (through the isotropic multiple
+    # scattering, the sun's direction and the closed-form exposure) against central differences
+    # of step 1e-6 in float64, for every fittable parameter. Views at 5 to 80 deg elevation, away
+    # from the ground-hit discontinuity; tolerance 1e-5 relative to the column's largest entry
+    # (central-difference truncation ~ step^2, rounding ~ 1e-16 / 1e-6).
+    config = skyjax.SkyConfig(shell_count=8, transmittance_shape=(16, 32), multiple_scattering="isotropic",
+                              multiple_scattering_shape=(6, 6), multiple_scattering_directions=8,
+                              multiple_scattering_shells=6)
+    atmosphere = alien_atmosphere()
+    views = np.asarray(skyjax.direction(np.deg2rad([0.0, 70.0, 140.0, 200.0, 300.0]), np.deg2rad([5.0, 20.0, 45.0, 80.0, 10.0])))
+    measured = np.asarray(skyjax.radiance(alien_atmosphere(aerosol_density=1.3), SUN, views, config)) * 2.0
+    names = _fit.FIT_PARAMETERS
+    setup = _fit._Setup(names=names, config=config, units="relative", exposure="per_channel", fit_exposure=False,
+                        residual="log", huber_delta=None)
+    starts = [1.0, 2000.0, 11000.0, 1.0, 0.6, 0.25, 0.0, 20.0]
+    data = _fit._Data(atmosphere=atmosphere, starts=jnp.asarray(starts), sun_azimuth_rad=jnp.asarray(np.deg2rad(150.0)),
+                      sun_elevation_rad=jnp.asarray(np.deg2rad(20.0)), altitude_m=jnp.asarray(10.0),
+                      views=jnp.asarray(views), measured=jnp.asarray(measured),
+                      weights=jnp.ones_like(measured), channel_matrix=jnp.eye(3),
+                      channel_scale=jnp.ones(3), log_floor=jnp.full(3, 1e-12),
+                      log_exposure_start=jnp.zeros(3))
+
+    @jax.jit
+    def f(z):
+        return _fit._objective(z, (setup, data))[0]
+
+    z = jnp.asarray(np.random.default_rng(0).uniform(-0.2, 0.2, len(names)))
+    jac = np.asarray(jax.jit(jax.jacfwd(f))(z))
+    assert np.all(np.isfinite(jac))
+    step = 1e-6
+    for i, name in enumerate(names):
+        e = np.zeros(len(names))
+        e[i] = step
+        fd = (np.asarray(f(z + e)) - np.asarray(f(z - e))) / (2 * step)
+        assert np.abs(jac[:, i]).max() > 0, name
+        np.testing.assert_allclose(jac[:, i], fd, atol=1e-5 * np.abs(fd).max(), err_msg=name)
