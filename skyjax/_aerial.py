@@ -33,7 +33,7 @@ from ._geometry import RaySamples, ray_samples
 from ._phase import mie_phase, rayleigh_phase
 from ._safe import loglinear_segment_integral, safe_sqrt
 from ._single import illumination, view_ray_columns
-from ._sky import _check_inputs, concrete, precompute_tables, to_units
+from ._sky import _check_inputs, checked_view_directions, concrete, precompute_tables, to_units
 
 
 class AerialPerspective(eqx.Module):
@@ -154,14 +154,7 @@ def _check_rays(config, view_directions, distances_m, dtype, samples):
         )
     if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
         raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
-    views = jnp.asarray(view_directions, dtype=dtype)
-    if views.ndim < 1 or views.shape[-1] != 3:
-        raise ValueError(f"view_directions must have shape [..., 3], got {views.shape}")
-    views_value = concrete(view_directions)
-    if views_value is not None and views_value.size:
-        norms = np.linalg.norm(views_value, axis=-1)
-        if not np.all(np.isfinite(norms)) or np.any(norms < 1e-6):
-            raise ValueError("view_directions must be finite, non-zero vectors")
+    views = checked_view_directions(view_directions, dtype)
     distances = jnp.asarray(distances_m, dtype=dtype)
     try:
         shape = jnp.broadcast_shapes(views.shape[:-1], distances.shape)

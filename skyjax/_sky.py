@@ -191,7 +191,14 @@ def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: Sky
     Same units and arguments as :func:`sky_map`.
     """
     atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
-    views = jnp.asarray(view_directions, dtype=sun.dtype)
+    views = checked_view_directions(view_directions, sun.dtype)
+    return _radiance(atmosphere, sun, views, altitude, config, units)
+
+
+def checked_view_directions(view_directions, dtype):
+    """``view_directions`` as an array ``[..., 3]`` of ``dtype``; refuses other shapes and, when
+    the values are known (not traced), zero or non-finite vectors."""
+    views = jnp.asarray(view_directions, dtype=dtype)
     if views.ndim < 1 or views.shape[-1] != 3:
         raise ValueError(f"view_directions must have shape [..., 3], got {views.shape}")
     views_value = concrete(view_directions)
@@ -199,7 +206,7 @@ def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: Sky
         norms = np.linalg.norm(views_value, axis=-1)
         if not np.all(np.isfinite(norms)) or np.any(norms < 1e-6):
             raise ValueError("view_directions must be finite, non-zero vectors")
-    return _radiance(atmosphere, sun, views, altitude, config, units)
+    return views
 
 
 @eqx.filter_jit
