@@ -60,7 +60,17 @@ from ._config import SkyConfig
 from ._geometry import direction
 from ._image import projection_directions
 from ._safe import safe_divide
-from ._sky import UNITS, canonical_atmosphere, check_types, precompute_tables, radiance_for_views, to_units
+from ._sky import (
+    UNITS,
+    SkyMap,
+    canonical_atmosphere,
+    check_types,
+    map_directions,
+    precompute_tables,
+    radiance_for_views,
+    sample_sky_map,
+    to_units,
+)
 
 # Number of traces of the residual function and of the jitted solve (Python side effects that run
 # only while tracing): tests use them to prove that new data do not recompile.
@@ -167,6 +177,7 @@ class _Setup(eqx.Module):
     fit_exposure: bool = eqx.field(static=True)
     residual: str = eqx.field(static=True)
     huber_delta: float | None = eqx.field(static=True)
+    model: str = eqx.field(static=True, default="rays")
 
 
 def _atmosphere_and_sun(setup: _Setup, data: _Data, x):
@@ -192,7 +203,14 @@ def _model(setup: _Setup, data: _Data, x):
     # domain, and the fixed ones were checked when the Atmosphere was built.
     atmosphere, sun = _atmosphere_and_sun(setup, data, x)
     table, multiple = precompute_tables(atmosphere, setup.config)
-    rad = radiance_for_views(atmosphere, table, sun, data.views, data.altitude_m, setup.config, multiple)
+    if setup.model == "map":
+        # The sky map of config (map_shape over elevation_range_deg), interpolated at the samples.
+        elevation, azimuth, map_views = map_directions(setup.config, data.views.dtype)
+        sky = SkyMap(radiance=radiance_for_views(atmosphere, table, sun, map_views, data.altitude_m, setup.config, multiple),
+                     elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun)
+        rad = sample_sky_map(sky, data.views)
+    else:
+        rad = radiance_for_views(atmosphere, table, sun, data.views, data.altitude_m, setup.config, multiple)
     return to_units(rad, atmosphere, setup.units) @ data.channel_matrix
 
 
@@ -470,6 +488,7 @@ def fit(
     max_steps: int = 64,
     on_failure: str = "warn",
     verbose: bool = False,
+    model: str = "rays",
 ) -> FitResult:
     """Fit atmospheric parameters (and the sun's direction) to measured sky radiance.
 
@@ -508,6 +527,10 @@ def fit(
         on_failure: ``"warn"`` (a :class:`FitWarning`) or ``"raise"`` (a :class:`FitError`) when
             the fit does not converge.
         verbose: print the solver's loss at every step.
+        model: ``"rays"`` (every sample's radiance traced along its own ray) or ``"map"`` (the sky
+            map of ``config`` — ``map_shape`` over ``elevation_range_deg`` — interpolated at the
+            samples: for images with many more pixels than map nodes, much cheaper per step, at
+            the map's interpolation error).
 
     Returns:
         a :class:`FitResult`.
@@ -627,8 +650,10 @@ def fit(
         _check_start(name, value)
         starts.append(value)
 
+    if model not in ("rays", "map"):
+        raise ValueError(f"model must be 'rays' or 'map', got {model!r}")
     setup = _Setup(names=names, config=config, units=units, exposure=exposure, fit_exposure=fit_exposure,
-                   residual=residual, huber_delta=None if huber_delta is None else float(huber_delta))
+                   residual=residual, huber_delta=None if huber_delta is None else float(huber_delta), model=model)
     arrays = _Data(
         atmosphere=canonical_atmosphere(atmosphere),
         starts=jnp.asarray(starts, dtype=dtype).reshape(len(names)),
