@@ -52,6 +52,7 @@ def time_jitted(fn, *args, repeats: int = 30, warmup: int = 3) -> dict:
         jax.block_until_ready(compiled(*args))
         samples.append(time.perf_counter() - start)
     quartiles = statistics.quantiles(samples, n=4)
+    memory = compiled.memory_analysis()
     cost = compiled.cost_analysis()
     if isinstance(cost, list):
         cost = cost[0] if cost else {}
@@ -63,6 +64,8 @@ def time_jitted(fn, *args, repeats: int = 30, warmup: int = 3) -> dict:
         "steady_iqr_s": quartiles[2] - quartiles[0],
         "repeats": repeats,
         "flops": float(cost.get("flops", float("nan"))) if cost else float("nan"),
+        # XLA's temporary buffers: the compiled program's working memory [bytes].
+        "temp_bytes": float(getattr(memory, "temp_size_in_bytes", float("nan"))) if memory is not None else float("nan"),
     }
 
 

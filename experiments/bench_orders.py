@@ -32,12 +32,6 @@ CASES = [("order 1", dict(orders=1))] + [(f"orders 1-{n}", dict(orders=n)) for n
     ("all orders, isotropic table", dict(multiple_scattering="isotropic"))]
 
 
-def temp_bytes(fn, *args) -> float:
-    """XLA's temporary allocation of the compiled ``fn`` [bytes] (its working memory)."""
-    analysis = jax.jit(fn).lower(*args).compile().memory_analysis()
-    return float(getattr(analysis, "temp_size_in_bytes", float("nan"))) if analysis is not None else float("nan")
-
-
 def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -55,7 +49,6 @@ def main(repeats: int = 5) -> dict:
                 return skyjax.sky_map(atm, sun, config, altitude_m=altitude).radiance
 
             result = time_jitted(whole, atmosphere, sun, altitude, repeats=repeats, warmup=1)
-            result["temp_bytes"] = temp_bytes(whole, atmosphere, sun, altitude)
             result["peak_rss_mb"] = peak_rss_mb()
             rows.append({"case": label, "sun_elevation_deg": elevation, **result})
             print(f"{label:28s} sun {elevation:4.0f}: compile {result['compile_s']:5.2f} s, steady "

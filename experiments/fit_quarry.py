@@ -5,14 +5,17 @@ in relative units, row 0 at the zenith, the sun measured in the image at 10.08 d
 216.0 deg from the left edge (the panorama's own azimuth frame: our equirectangular columns start
 at azimuth 0 on the left edge and run clockwise, so the sun's azimuth in that frame is 216.0 deg).
 
-Fit: aerosol density, Mie g and the ground albedo (the aerosol scale height stays at 1200 m:
+Fit: aerosol density, Mie g and the sun's elevation (a check of the elevation measured in the
+image; the ground albedo stays at the sand's 0.3: with the ground masked it reaches the sky only
+through multiple scattering and was driven to 0 by the misfit; the aerosol scale height stays at 1200 m:
 from the ground it is degenerate with the density, see the README's Fitting section, and a fit of
 both crawls along that valley for more than 64 steps), on the image averaged to 128 x 256 (4 x 4
 blocks), with the ground and the terrain on the horizon masked (elevation < 5 deg), the sun's disk
 and flare masked (within 5 deg of the sun), the unknown exposure and white balance eliminated
 (one scale per channel, closed form), log residuals. The model: Earth's sky at 680, 550, 440 nm
 projected on linear sRGB with the CIE 1931 observer (absolute units, so the solar spectrum
-weights the channels), isotropic multiple scattering, a sand ground of albedo 0.3, viewer at 2 m.
+weights the channels), isotropic multiple scattering, a sand ground of albedo 0.3, viewer at 2 m, the model interpolated
+from a 48 x 96 sky map (``model="map"``) rather than traced for every one of the 15 319 pixels.
 
 Writes experiments/results/fit_quarry.json and fit_quarry.png (photo, fitted model with the same
 exposure, residual map). Times the first call (compilation included) and the steady state. Run
@@ -38,12 +41,14 @@ PHOTO = os.path.join(HERE, "..", "..", "shared", "reference", "photos", "quarry_
 if not os.path.isdir(PHOTO):
     PHOTO = "/work/shared/reference/photos/quarry_01"
 RESULTS = os.path.join(HERE, "results")
-PARAMETERS = ("aerosol_density", "mie_g", "ground_albedo")
+PARAMETERS = ("aerosol_density", "mie_g", "sun_elevation_deg")
 MIN_ELEVATION_DEG = 5.0
 SUN_EXCLUSION_DEG = 5.0
 DOWNSAMPLE = 4
 GROUND_ALBEDO = 0.3
-CONFIG = skyjax.SkyConfig(shell_count=24, multiple_scattering="isotropic")
+# The model: the sky map (48 x 96 over the sky dome) interpolated at the pixels (model="map").
+CONFIG = skyjax.SkyConfig(shell_count=24, multiple_scattering="isotropic", map_shape=(48, 96))
+MODEL = "map"
 
 
 def main():
@@ -62,7 +67,7 @@ def main():
     atmosphere = skyjax.Atmosphere.earth(wavelengths, ground_albedo=GROUND_ALBEDO)
     kwargs = dict(parameters=PARAMETERS, mask=valid, altitude_m=2.0, units="absolute",
                   channel_matrix=skyjax.spectrum_to_linear_srgb_matrix(wavelengths), exposure="per_channel",
-                  residual="log")
+                  residual="log", model=MODEL)
     t = time.perf_counter()
     result = skyjax.fit(atmosphere, sun, views, image, CONFIG, **kwargs)
     first = time.perf_counter() - t
