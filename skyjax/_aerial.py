@@ -30,7 +30,7 @@ import numpy as np
 from ._atmosphere import Atmosphere, checked, extinction_per_species, scattering_per_species
 from ._config import SkyConfig
 from ._geometry import RaySamples, ray_samples
-from ._phase import mie_phase, rayleigh_phase
+from ._phase import species_phases
 from ._safe import loglinear_segment_integral, safe_sqrt
 from ._single import illumination, view_ray_columns
 from ._sky import _check_inputs, concrete, precompute_tables, to_units
@@ -101,19 +101,19 @@ def aerial_perspective_pure(atmosphere, table, multiple, sun, views, distances, 
     rays = segment_samples(atmosphere, h0, mu, distances, config, samples)
     t, h = rays.distance_m, rays.altitude_m
 
-    log_rho, _, column = view_ray_columns(atmosphere, rays)
-    tau_view = column @ extinction_per_species(atmosphere)  # [..., S, L]
+    log_rho, _, column = view_ray_columns(atmosphere, rays, config.species)
+    tau_view = column @ extinction_per_species(atmosphere, config.species)  # [..., S, L]
     mu_s = jnp.clip(((R + h0[..., None]) * sun[2] + t * nu[..., None]) / (R + h), -1.0, 1.0)
-    tau_sun, visible = illumination(atmosphere, table, h, mu_s)
+    tau_sun, visible = illumination(atmosphere, table, h, mu_s, config.has("shadow"))
 
     dt = jnp.diff(t, axis=-1)[..., None, None]
-    g_view = log_rho[..., None, :] - tau_view[..., :, None]  # [..., S, L, 2]
+    g_view = log_rho[..., None, :] - tau_view[..., :, None]  # [..., S, L, n]
     g_sun = g_view - tau_sun[..., :, None]
     mean_visible = 0.5 * (visible[..., :-1] + visible[..., 1:])[..., None, None]
     sun_segments = loglinear_segment_integral(g_sun[..., :-1, :, :], g_sun[..., 1:, :, :], dt) * mean_visible
 
-    phases = jnp.stack([rayleigh_phase(nu), mie_phase(atmosphere.mie_phase_function, nu, atmosphere.mie_g)], axis=-1)
-    beta = scattering_per_species(atmosphere).T  # [L, 2]
+    phases = species_phases(atmosphere, nu, config.scatterers)  # [..., n]
+    beta = scattering_per_species(atmosphere, config.scatterers).T  # [L, n]
     inscattered = jnp.sum(sun_segments * (beta * phases[..., None, :])[..., None, :, :], axis=(-3, -1))
     if multiple is not None:
         from ._multiple import lookup_multiple_scattering
@@ -147,6 +147,8 @@ def _aerial_perspective(atmosphere, sun, views, distances, altitude, config, uni
 
 
 def _check_rays(config, view_directions, distances_m, dtype, samples):
+    if not config.has("aerial_perspective"):
+        raise ValueError("config.effects lacks 'aerial_perspective'; add it to compute the aerial perspective")
     if config.orders != 1:
         raise NotImplementedError(
             f"aerial_perspective computes single scattering (plus the isotropic multiple-scattering term); "

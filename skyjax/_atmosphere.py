@@ -328,31 +328,37 @@ def ozone_density(atmosphere: Atmosphere, altitude_m):
     return jnp.maximum(0.0, 1.0 - distance / atmosphere.ozone_half_width_m)
 
 
-def extinction_per_species(atmosphere: Atmosphere):
-    """Extinction coefficients at unit relative density, ``[3, L]`` [1/m]: Rayleigh, aerosol, ozone.
+SPECIES = ("rayleigh", "aerosol", "ozone")
+SCATTERERS = ("rayleigh", "aerosol")
+
+
+def extinction_per_species(atmosphere: Atmosphere, species=SPECIES):
+    """Extinction coefficients at unit relative density, ``[len(species), L]`` [1/m], for the
+    static ``species`` (a subset of ("rayleigh", "aerosol", "ozone"), in that order; by default
+    all three; ``SkyConfig.species`` leaves out the effects a configuration drops).
 
     Tables store the column density of each species (the integral of its relative density along a
     path, in metres); the optical depth is ``column @ extinction_per_species`` [-].
     """
-    return jnp.stack(
-        [
-            atmosphere.rayleigh_scattering * atmosphere.rayleigh_density,
-            atmosphere.mie_extinction * atmosphere.aerosol_density,
-            atmosphere.ozone_absorption,
-        ]
-    )
+    rows = {
+        "rayleigh": lambda: atmosphere.rayleigh_scattering * atmosphere.rayleigh_density,
+        "aerosol": lambda: atmosphere.mie_extinction * atmosphere.aerosol_density,
+        "ozone": lambda: atmosphere.ozone_absorption,
+    }
+    return jnp.stack([rows[s]() for s in species])
 
 
-def scattering_per_species(atmosphere: Atmosphere):
-    """Scattering coefficients at unit relative density, ``[2, L]`` [1/m]: Rayleigh, aerosol."""
-    return jnp.stack(
-        [
-            atmosphere.rayleigh_scattering * atmosphere.rayleigh_density,
-            atmosphere.mie_scattering * atmosphere.aerosol_density,
-        ]
-    )
+def scattering_per_species(atmosphere: Atmosphere, species=SPECIES):
+    """Scattering coefficients at unit relative density, ``[n, L]`` [1/m], of the scatterers
+    among ``species`` (Rayleigh, aerosol; ozone does not scatter)."""
+    rows = {
+        "rayleigh": lambda: atmosphere.rayleigh_scattering * atmosphere.rayleigh_density,
+        "aerosol": lambda: atmosphere.mie_scattering * atmosphere.aerosol_density,
+    }
+    return jnp.stack([rows[s]() for s in species if s in rows])
 
 
-def scale_heights(atmosphere: Atmosphere):
-    """Scale heights of the two exponential species ``[2]`` [m]: Rayleigh, aerosol."""
-    return jnp.stack([atmosphere.rayleigh_scale_height_m, atmosphere.mie_scale_height_m])
+def scale_heights(atmosphere: Atmosphere, species=SPECIES):
+    """Scale heights ``[n]`` [m] of the exponential species (the scatterers) among ``species``."""
+    heights = {"rayleigh": atmosphere.rayleigh_scale_height_m, "aerosol": atmosphere.mie_scale_height_m}
+    return jnp.stack([heights[s] for s in species if s in heights])

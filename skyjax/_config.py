@@ -11,6 +11,11 @@ import dataclasses
 SHELL_PLACEMENTS = ("quadratic", "uniform", "exponential")
 MULTIPLE_SCATTERING = ("none", "isotropic")
 ELEVATION_SPACINGS = ("horizon", "uniform")
+# The physical effects a configuration can compute (all on by default; see SkyConfig.effects).
+EFFECTS = ("rayleigh", "mie", "ozone", "multiple", "ground", "shadow", "sun_disk", "limb_darkening",
+           "aerial_perspective")
+# Species of the extinction arrays and tables, and the effect that brings each one in.
+_SPECIES_EFFECT = (("rayleigh", "rayleigh"), ("aerosol", "mie"), ("ozone", "ozone"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +59,21 @@ class SkyConfig:
         multiple_scattering_shells: shells of those rays.
         ray_batch_size: rays per chunk in :func:`skyjax.radiance`; bounds memory for large
             images (``None``: all rays at once).
+        effects: the physical effects computed (a frozenset of names from ``EFFECTS``; default
+            all). An effect left out is removed from the compiled program, not only zeroed:
+            ``"rayleigh"`` / ``"mie"`` / ``"ozone"``: the species is absent from every column,
+            extinction and scattering array and table (its species axis shrinks); at least one of
+            ``"rayleigh"`` and ``"mie"`` is needed. ``"multiple"``: orders >= 2, treated as
+            ``orders`` / ``multiple_scattering`` say; without it both must be single scattering
+            (``orders=1``, ``multiple_scattering="none"``). ``"ground"``: the Lambertian ground's
+            reflection (it only acts with orders >= 2 or the isotropic treatment); without it the
+            ground is black and its irradiance tables are not built. ``"shadow"``: the visible
+            fraction of the sun's disk above each point's horizon (the planet's shadow, twilight);
+            without it every point sees the whole sun (valid only while the sun is well above every
+            point's horizon, :func:`skyjax.choose_config`). ``"sun_disk"`` / ``"limb_darkening"``:
+            :func:`skyjax.render_image` draws the disk (and darkens its limb) only when asked and
+            when these are in. ``"aerial_perspective"``: :func:`skyjax.aerial_perspective` refuses
+            a configuration without it.
     """
 
     map_shape: tuple[int, int] = (32, 60)
@@ -75,6 +95,7 @@ class SkyConfig:
     multiple_scattering_directions: int = 32
     multiple_scattering_shells: int = 16
     ray_batch_size: int | None = 65536
+    effects: frozenset = frozenset(EFFECTS)
 
     def __post_init__(self):
         def positive_int(name, value, minimum=1):
@@ -128,6 +149,51 @@ class SkyConfig:
             raise ValueError("SkyConfig: orders >= 2 computes those orders exactly; combine them with multiple_scattering='none'")
         if self.ray_batch_size is not None:
             positive_int("ray_batch_size", self.ray_batch_size, 1)
+        self._check_effects()
+
+    def _check_effects(self):
+        effects = self.effects
+        if isinstance(effects, str) or not all(isinstance(e, str) for e in effects):
+            raise ValueError(f"SkyConfig.effects must be a set of names from {EFFECTS}, got {effects!r}")
+        effects = frozenset(effects)
+        unknown = sorted(effects - set(EFFECTS))
+        if unknown:
+            raise ValueError(f"SkyConfig.effects has unknown names {unknown}; valid names are {EFFECTS}")
+        if not effects & {"rayleigh", "mie"}:
+            raise ValueError("SkyConfig.effects must contain 'rayleigh' or 'mie' (something has to scatter)")
+        if "multiple" not in effects and (self.orders != 1 or self.multiple_scattering != "none"):
+            raise ValueError(
+                "SkyConfig.effects lacks 'multiple', so orders must be 1 and multiple_scattering 'none', "
+                f"got orders={self.orders}, multiple_scattering={self.multiple_scattering!r}"
+            )
+        object.__setattr__(self, "effects", effects)
+
+    def has(self, effect: str) -> bool:
+        """Whether ``effect`` (a name of ``EFFECTS``) is computed."""
+        if effect not in EFFECTS:
+            raise ValueError(f"effect must be one of {EFFECTS}, got {effect!r}")
+        return effect in self.effects
+
+    @property
+    def species(self) -> tuple[str, ...]:
+        """Species of the column, extinction and table arrays, in order: a subset of
+        ("rayleigh", "aerosol", "ozone") (static)."""
+        return tuple(s for s, effect in _SPECIES_EFFECT if effect in self.effects)
+
+    @property
+    def scatterers(self) -> tuple[str, ...]:
+        """The scattering species among :attr:`species` (ozone only absorbs)."""
+        return tuple(s for s in self.species if s != "ozone")
+
+    def without(self, *effects: str) -> "SkyConfig":
+        """This configuration with ``effects`` removed (dropping "multiple" also sets single
+        scattering)."""
+        for e in effects:
+            self.has(e)
+        changes = dict(effects=self.effects - set(effects))
+        if "multiple" in effects:
+            changes.update(orders=1, multiple_scattering="none")
+        return self.replace(**changes)
 
     @property
     def samples_per_ray(self) -> int:
@@ -138,4 +204,6 @@ class SkyConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        out = dataclasses.asdict(self)
+        out["effects"] = sorted(self.effects, key=EFFECTS.index)
+        return out

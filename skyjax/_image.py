@@ -121,7 +121,9 @@ def render_image(
 
     ``method="pixel"`` computes every pixel's ray (exact); ``"map"`` interpolates the sky map of
     ``config`` (fast; its elevation range should cover the image's). ``sun_disk`` adds the direct
-    beam as a uniform disk (``limb_darkening=True``: a limb-darkened one of the same irradiance).
+    beam as a uniform disk (``limb_darkening=True``: a limb-darkened one of the same irradiance),
+    when ``config.effects`` has ``"sun_disk"`` (and ``"limb_darkening"``): a configuration that
+    leaves them out (:func:`skyjax.choose_config` for a scene without the sun in view) skips them.
     A :class:`~skyjax.PinholeCamera` as ``camera`` replaces the projection (and its width and height).
     """
     if camera is not None:
@@ -136,9 +138,10 @@ def render_image(
         rad = sample_sky_map(sky_map(atmosphere, sun_direction, config, altitude_m=altitude_m, units=units), dirs)
     else:
         raise ValueError(f"method must be 'pixel' or 'map', got {method!r}")
-    if sun_disk:
+    if sun_disk and config.has("sun_disk"):
         disk = sun_disk_radiance(atmosphere, sun_direction, dirs, config, altitude_m=altitude_m,
-                                 min_angular_radius_rad=0.75 * pixel_rad, limb_darkening=limb_darkening)
+                                 min_angular_radius_rad=0.75 * pixel_rad,
+                                 limb_darkening=limb_darkening and config.has("limb_darkening"))
         if units == "absolute":
             disk = disk * atmosphere.solar_irradiance
         rad = rad + disk

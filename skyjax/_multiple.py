@@ -64,11 +64,13 @@ def isotropic_multiple_scattering_table(atmosphere, table: TransmittanceTable, c
 
     def per_altitude(h):
         rays = trace_rays(atmosphere, table, sun[:, None, :], views[None, :, :], h, ray_config)  # [n_mus, N]
-        beta = scattering_per_species(atmosphere).T  # [L, 2]
+        beta = scattering_per_species(atmosphere, config.scatterers).T  # [L, n]
         inscattered = jnp.sum(rays.sun_segments * beta, axis=(-3, -1)) / (4.0 * jnp.pi)  # [n_mus, N, L]
-        ground = atmosphere.ground_albedo / jnp.pi * ground_irradiance(rays) * jnp.exp(-rays.tau_view[..., -1, :])
+        if config.has("ground"):
+            inscattered = inscattered + (atmosphere.ground_albedo / jnp.pi * ground_irradiance(rays)
+                                         * jnp.exp(-rays.tau_view[..., -1, :]))
         transfer = jnp.sum(rays.view_segments * beta, axis=(-3, -1))
-        second = jnp.mean(inscattered + ground, axis=-2)  # [n_mus, L]
+        second = jnp.mean(inscattered, axis=-2)  # [n_mus, L]
         fraction = jnp.mean(transfer, axis=-2)
         return second / jnp.maximum(1.0 - fraction, 1e-6)
 

@@ -55,10 +55,11 @@ class OrderTables(eqx.Module):
     Fields:
         single: order-1 light (:class:`~skyjax._second.SingleScatteringTable`), read by the second
             order's ``n_omega`` directions.
-        source: ``sum_{k=3}^{N} q_k`` ``[n_h, n_mu, n_mus, n_nu, L, 2]`` [1/sr], per species with
-            its phase toward the direction applied (None when N = 2).
+        source: ``sum_{k=3}^{N} q_k`` ``[n_h, n_mu, n_mus, n_nu, L, n]`` [1/sr], per scatterer
+            with its phase toward the direction applied (None when N = 2).
         ground: ``E_1 + ... + E_{N-1}`` ``[n_mus, L]``: diffuse irradiance of the ground per unit
-            solar irradiance, over the sun zenith cosines of the tables.
+            solar irradiance, over the sun zenith cosines of the tables (None without the
+            ``"ground"`` effect: a black ground needs no irradiance tables).
     """
 
     single: SingleScatteringTable
@@ -117,10 +118,11 @@ def source_table(incoming, atmosphere, config: SkyConfig):
 
 def radiance_table(source, ground, atmosphere, table: TransmittanceTable, config: SkyConfig):
     """``I_k`` ``[n_h, n_mu, n_mus, n_nu, L]`` on the table nodes: ``source = q_k`` integrated along
-    each node's ray, plus the ground's reflection of ``ground = E_{k-1}`` ``[n_mus, L]``."""
+    each node's ray, plus the ground's reflection of ``ground = E_{k-1}`` ``[n_mus, L]`` (None: a
+    black ground)."""
     shape = config.second_order_table_shape
     ray_config = config.replace(shell_count=config.second_order_shells)
-    beta = scattering_per_species(atmosphere).T  # [L, 2]
+    beta = scattering_per_species(atmosphere, config.scatterers).T  # [L, n]
     R = atmosphere.bottom_radius_m
 
     def per_altitude(h):
@@ -130,6 +132,8 @@ def radiance_table(source, ground, atmosphere, table: TransmittanceTable, config
                                    ray_zenith_cosines(rays, view[..., 2], R + h, R), rays.mu_s,
                                    jnp.broadcast_to(jnp.sum(view * sun, axis=-1)[..., None], rays.mu_s.shape))
         along = segments_of_source(rays, q, beta)
+        if ground is None:
+            return along
         return along + ground_reflection(rays, ground, atmosphere)
 
     return jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0]))
@@ -164,27 +168,36 @@ def order_tables(atmosphere, table: TransmittanceTable, config: SkyConfig) -> Or
     def from_single(h, mu, mu_s, nu):
         return lookup_single_scattering(single, atmosphere, h, mu, mu_s, nu)
 
-    e1 = ground_irradiance_table(from_single, atmosphere, n_mus)
+    ground = config.has("ground")
+
+    def irradiance(incoming):
+        # A black ground (no "ground" effect) reflects nothing: no irradiance tables at all.
+        return ground_irradiance_table(incoming, atmosphere, n_mus) if ground else None
+
+    e1 = irradiance(from_single)
     if config.orders == 2:
         return OrderTables(single=single, source=None, ground=e1)
 
     def table_lookup(values):
         return lambda h, mu, mu_s, nu: lookup_direction_table(values, atmosphere, h, mu, mu_s, nu)
 
+    def add(a, b):
+        return None if a is None else a + b
+
     # Order 2's table (feeds order 3), then orders 3..N-1 as a scan, then q_N.
     q2 = source_table(from_single, atmosphere, config)
     i_prev = radiance_table(q2, e1, atmosphere, table, config)
-    e_prev = ground_irradiance_table(table_lookup(i_prev), atmosphere, n_mus)
+    e_prev = irradiance(table_lookup(i_prev))
 
     def step(carry, _):
         i_prev, e_prev, q_sum, e_sum = carry
         q = source_table(table_lookup(i_prev), atmosphere, config)
         i_next = radiance_table(q, e_prev, atmosphere, table, config)
-        e_next = ground_irradiance_table(table_lookup(i_next), atmosphere, n_mus)
-        return (i_next, e_next, q_sum + q, e_sum + e_next), None
+        e_next = irradiance(table_lookup(i_next))
+        return (i_next, e_next, q_sum + q, add(e_sum, e_next)), None
 
     q_sum = jnp.zeros(q2.shape, q2.dtype)
-    (i_prev, e_prev, q_sum, e_sum), _ = jax.lax.scan(step, (i_prev, e_prev, q_sum, e1 + e_prev), None,
+    (i_prev, e_prev, q_sum, e_sum), _ = jax.lax.scan(step, (i_prev, e_prev, q_sum, add(e1, e_prev)), None,
                                                      length=config.orders - 3)
     q_sum = q_sum + source_table(table_lookup(i_prev), atmosphere, config)
     return OrderTables(single=single, source=q_sum, ground=e_sum)

@@ -50,3 +50,13 @@ def mie_phase(name: str, cos_theta, g):
     if name == "cornette_shanks":
         return cornette_shanks_phase(cos_theta, g)
     raise ValueError(f"mie_phase_function must be one of {MIE_PHASE_FUNCTIONS}, got {name!r}")
+
+
+def species_phases(atmosphere, cos_theta, species=("rayleigh", "aerosol")):
+    """Phase functions ``[..., n]`` [1/sr] of the scatterers among the static ``species``
+    (``"rayleigh"``, ``"aerosol"``; others ignored), in that order."""
+    phases = {
+        "rayleigh": lambda: rayleigh_phase(cos_theta),
+        "aerosol": lambda: mie_phase(atmosphere.mie_phase_function, cos_theta, atmosphere.mie_g),
+    }
+    return jnp.stack([phases[s]() for s in species if s in phases], axis=-1)

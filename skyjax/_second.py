@@ -31,7 +31,7 @@ import numpy as np
 from ._atmosphere import scattering_per_species
 from ._config import SkyConfig
 from ._multiple import fibonacci_directions
-from ._phase import mie_phase, rayleigh_phase
+from ._phase import species_phases
 from ._safe import safe_divide, safe_sqrt
 from ._single import ground_irradiance, trace_rays
 from ._transmittance import TransmittanceTable
@@ -41,11 +41,14 @@ _HORIZON_GAP = 1e-5  # nodes on either side of the horizon, just off the grazing
 
 
 class SingleScatteringTable(eqx.Module):
-    """Phase-less order-1 light ``[n_h, n_mu, n_mus, n_nu, L, 3]`` [1/sr x sr = -]: Rayleigh and
-    aerosol single scattering without their phase functions, and the direct sun reflected by a
+    """Phase-less order-1 light ``[n_h, n_mu, n_mus, n_nu, L, C]`` [1/sr x sr = -]: single
+    scattering by each of the static ``scatterers`` (Rayleigh, aerosol; by default both) without
+    its phase function, then, when ``ground`` (static) is True, the direct sun reflected by a
     Lambertian ground (``albedo / pi E_sun T``, isotropic: its "phase" is 1)."""
 
     phaseless: jax.Array
+    scatterers: tuple = eqx.field(static=True, default=("rayleigh", "aerosol"))
+    ground: bool = eqx.field(static=True, default=True)
 
 
 def _horizon_mu(atmosphere, altitude_m):
@@ -94,16 +97,20 @@ def single_scattering_table(atmosphere, table: TransmittanceTable, config: SkyCo
     """Precompute :class:`SingleScatteringTable` on ``config.second_order_table_shape``."""
     shape = config.second_order_table_shape
     ray_config = config.replace(shell_count=config.second_order_shells)
-    beta = scattering_per_species(atmosphere).T  # [L, 2]
+    beta = scattering_per_species(atmosphere, config.scatterers).T  # [L, n]
+    ground = config.has("ground")
 
     def per_altitude(h):
         view, sun = node_directions(atmosphere, h, shape)
         rays = trace_rays(atmosphere, table, sun, view, h, ray_config)  # [n_mu, n_mus, n_nu]
-        scattered = jnp.sum(rays.sun_segments, axis=-3) * beta  # [n_mu, n_mus, n_nu, L, 2]
+        scattered = jnp.sum(rays.sun_segments, axis=-3) * beta  # [n_mu, n_mus, n_nu, L, n]
+        if not ground:
+            return scattered
         reflected = atmosphere.ground_albedo / jnp.pi * ground_irradiance(rays) * jnp.exp(-rays.tau_view[..., -1, :])
         return jnp.concatenate([scattered, reflected[..., None]], axis=-1)
 
-    return SingleScatteringTable(phaseless=jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0])))
+    return SingleScatteringTable(phaseless=jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0])),
+                                 scatterers=config.scatterers, ground=ground)
 
 
 def lookup_direction_table(values, atmosphere, altitude_m, mu, mu_s, nu):
@@ -146,9 +153,10 @@ def lookup_direction_table(values, atmosphere, altitude_m, mu, mu_s, nu):
 def lookup_single_scattering(sst: SingleScatteringTable, atmosphere, altitude_m, mu, mu_s, nu):
     """Order-1 radiance ``[..., L]`` arriving at altitude ``h`` from a direction of zenith cosine
     ``mu`` (sun zenith cosine ``mu_s``, cosine ``nu`` to the sun), phase functions applied."""
-    total = lookup_direction_table(sst.phaseless, atmosphere, altitude_m, mu, mu_s, nu)  # [..., L, 3]
-    phases = jnp.stack([rayleigh_phase(nu), mie_phase(atmosphere.mie_phase_function, nu, atmosphere.mie_g),
-                        jnp.ones_like(nu)], axis=-1)
+    total = lookup_direction_table(sst.phaseless, atmosphere, altitude_m, mu, mu_s, nu)  # [..., L, C]
+    phases = species_phases(atmosphere, nu, sst.scatterers)
+    if sst.ground:
+        phases = jnp.concatenate([phases, jnp.ones_like(nu)[..., None]], axis=-1)
     return jnp.sum(total * phases[..., None, :], axis=-1)
 
 
@@ -180,7 +188,7 @@ def sampling_directions(config: SkyConfig):
 
 def second_order_source(sst: SingleScatteringTable, atmosphere, altitude_m, mu_v, mu_s, nu, config: SkyConfig,
                         per_sample=False):
-    """``q_s`` ``[..., L, 2]`` at sample points: altitude, view zenith cosine at the point ``mu_v``,
+    """``q_s`` ``[..., L, n]`` (the scatterers of ``config``) at sample points: altitude, view zenith cosine at the point ``mu_v``,
     sun zenith cosine ``mu_s`` and view-sun cosine ``nu`` (all ``[...]``)."""
 
     def incoming(h, mu, mu_s_, nu_):
@@ -206,7 +214,8 @@ def rotated_fibonacci_directions(count: int, copies: int) -> np.ndarray:
 
 
 def scattering_source(incoming, atmosphere, altitude_m, mu_v, mu_s, nu, config: SkyConfig, per_sample=False):
-    """``q_s = sum_j w_j P_s(omega_j . v) I(omega_j)`` ``[..., L, 2]`` over the sampling directions,
+    """``q_s = sum_j w_j P_s(omega_j . v) I(omega_j)`` ``[..., L, n]`` (the scatterers of ``config``)
+    over the sampling directions,
     with ``incoming(h, mu, mu_s, nu) -> [..., n, L]`` the radiance arriving from each direction.
     ``per_sample``: the points' last axis runs along a ray, and the Fibonacci set is rotated from
     one point to the next (:func:`rotated_fibonacci_directions`)."""
@@ -240,7 +249,7 @@ def scattering_source(incoming, atmosphere, altitude_m, mu_v, mu_s, nu, config: 
         nu_j = dx * sin_s[..., None] + dz * mu_s[..., None]  # omega_j . sun   [..., n]
         cos_out = dx * vx[..., None] + dy * vy[..., None] + dz * mu_v[..., None]
     arriving = incoming(altitude_m[..., None], mu_j, mu_s[..., None], jnp.clip(nu_j, -1.0, 1.0))  # [..., n, L]
-    phases = jnp.stack([rayleigh_phase(cos_out), mie_phase(atmosphere.mie_phase_function, cos_out, atmosphere.mie_g)], axis=-1)
+    phases = species_phases(atmosphere, cos_out, config.scatterers)
     if config.second_order_species == "rayleigh":
-        phases = phases * jnp.asarray([1.0, 0.0], dtype)
+        phases = phases * jnp.asarray([1.0 if s == "rayleigh" else 0.0 for s in config.scatterers], dtype)
     return jnp.einsum("...nl,...ns,n->...ls", arriving, phases, weights)

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from ._atmosphere import (
+    SPECIES,
     exponential_log_density,
     extinction_per_species,
     ozone_density,
@@ -33,7 +34,7 @@ from ._atmosphere import (
 )
 from ._config import SkyConfig
 from ._geometry import RaySamples, ray_samples
-from ._phase import mie_phase, rayleigh_phase
+from ._phase import species_phases
 from ._safe import disk_fraction_above, loglinear_segment_integral, safe_sqrt
 from ._transmittance import TransmittanceTable, lookup_column_to_top
 
@@ -43,9 +44,11 @@ class ScatteringMaps(eqx.Module):
 
     Fields (``S`` samples per ray, ``L`` wavelengths):
         samples: the sample points (:class:`RaySamples`), ``[..., S]``.
-        density: relative densities ``[..., S, 3]`` (Rayleigh, aerosol, ozone) [-].
+        density: relative densities ``[..., S, species]`` [-] of ``config.species`` (by default
+            Rayleigh, aerosol, ozone).
         illumination: sunlight reaching each sample, ``T_sun * V``, ``[..., S, L]`` [-].
-        rayleigh_phase, mie_phase: phase maps ``[...]`` [1/sr].
+        rayleigh_phase, mie_phase: phase maps ``[...]`` [1/sr] (0 where the configuration
+            leaves the species out).
         attenuation: transmittance from each sample back to the viewer ``[..., S, L]`` [-].
         scattering: radiance scattered toward the viewer by each segment (sample ``i`` to
             ``i + 1``; the last slot is 0), Rayleigh and aerosol summed, ``[..., S, L]`` [1/sr].
@@ -62,25 +65,25 @@ class ScatteringMaps(eqx.Module):
     radiance: jax.Array
 
 
-def view_ray_columns(atmosphere, samples: RaySamples):
+def view_ray_columns(atmosphere, samples: RaySamples, species=SPECIES):
     """Density map and column densities from the viewer to each sample, segment by segment.
 
-    Returns ``log_rho [..., S, 2]`` (Rayleigh, aerosol), ``density [..., S, 3]`` (with ozone) and
-    the cumulative column ``[..., S, 3]`` [m] (0 at the first sample).
+    Returns ``log_rho [..., S, n]`` (the scatterers among the static ``species``: Rayleigh,
+    aerosol), ``density [..., S, len(species)]`` (with ozone when it is in) and the cumulative
+    column ``[..., S, len(species)]`` [m] (0 at the first sample).
     """
     h = samples.altitude_m
-    heights = scale_heights(atmosphere)
-    log_rho = jnp.stack([exponential_log_density(h, heights[0]), exponential_log_density(h, heights[1])], axis=-1)
-    rho_ozone = ozone_density(atmosphere, h)
-    density = jnp.concatenate([jnp.exp(log_rho), rho_ozone[..., None]], axis=-1)
+    heights = scale_heights(atmosphere, species)
+    log_rho = jnp.stack([exponential_log_density(h, heights[k]) for k in range(heights.shape[0])], axis=-1)
     dt = jnp.diff(samples.distance_m, axis=-1)[..., None]
-    segment_column = jnp.concatenate(
-        [
-            loglinear_segment_integral(log_rho[..., :-1, :], log_rho[..., 1:, :], dt),
-            0.5 * (rho_ozone[..., :-1, None] + rho_ozone[..., 1:, None]) * dt,
-        ],
-        axis=-1,
-    )
+    density = [jnp.exp(log_rho)]
+    segment_column = [loglinear_segment_integral(log_rho[..., :-1, :], log_rho[..., 1:, :], dt)]
+    if "ozone" in species:
+        rho_ozone = ozone_density(atmosphere, h)
+        density.append(rho_ozone[..., None])
+        segment_column.append(0.5 * (rho_ozone[..., :-1, None] + rho_ozone[..., 1:, None]) * dt)
+    density = jnp.concatenate(density, axis=-1)
+    segment_column = jnp.concatenate(segment_column, axis=-1)
     # Running sum along the ray (a log-depth scan: faster than cumsum on CPU).
     running = jax.lax.associative_scan(jnp.add, segment_column, axis=segment_column.ndim - 2)
     column = jnp.concatenate([jnp.zeros_like(segment_column[..., :1, :]), running], axis=-2)
@@ -101,21 +104,25 @@ def sun_visible_fraction(atmosphere, altitude_m, mu_s):
     return disk_fraction_above(sin_e / atmosphere.sun_angular_radius_rad)
 
 
-def illumination(atmosphere, table: TransmittanceTable, altitude_m, mu_s):
-    """Optical depth to the sun ``[..., L]`` [-] and visible fraction of the sun ``[...]`` [-]."""
+def illumination(atmosphere, table: TransmittanceTable, altitude_m, mu_s, shadow: bool = True):
+    """Optical depth to the sun ``[..., L]`` [-] and visible fraction of the sun ``[...]`` [-]
+    (for the table's species; ``shadow=False``: 1 everywhere, the planet casting no shadow)."""
     column = lookup_column_to_top(table, atmosphere, altitude_m, mu_s)
-    tau_sun = column @ extinction_per_species(atmosphere)
+    tau_sun = column @ extinction_per_species(atmosphere, table.species)
+    if not shadow:
+        return tau_sun, jnp.ones_like(mu_s)
     return tau_sun, sun_visible_fraction(atmosphere, altitude_m, mu_s)
 
 
 class RayIntegrals(eqx.Module):
     """What every scattering order needs along a batch of view rays ``[...]`` (``S`` samples).
 
-    Fields: ``samples``; ``log_rho [..., S, 2]`` and ``density [..., S, 3]``; ``tau_view [..., S, L]``
+    Fields (``n`` scatterers, ``species`` of the configuration): ``samples``; ``log_rho [..., S, n]``
+    and ``density [..., S, species]``; ``tau_view [..., S, L]``
     (optical depth from the viewer); ``mu_s [..., S]`` (the sun's zenith cosine at each sample);
     ``tau_sun [..., S, L]`` and ``visible [..., S]`` (illumination); ``sun_segments
-    [..., S-1, L, 2]``: per species, ``integral rho T_sun V T_view dt`` over each segment [m];
-    ``view_segments [..., S-1, L, 2]``: per species, ``integral rho T_view dt`` [m].
+    [..., S-1, L, n]``: per scatterer, ``integral rho T_sun V T_view dt`` over each segment [m];
+    ``view_segments [..., S-1, L, n]``: per scatterer, ``integral rho T_view dt`` [m].
     """
 
     samples: RaySamples
@@ -146,17 +153,17 @@ def trace_rays(atmosphere, table: TransmittanceTable, sun_direction, view_direct
     samples = ray_samples(atmosphere, altitude, mu, config)
     t, h = samples.distance_m, samples.altitude_m
 
-    log_rho, density, column_view = view_ray_columns(atmosphere, samples)
+    log_rho, density, column_view = view_ray_columns(atmosphere, samples, config.species)
     dt = jnp.diff(t, axis=-1)[..., None, None]  # [..., S-1, 1, 1]
-    tau_view = column_view @ extinction_per_species(atmosphere)  # [..., S, L]
+    tau_view = column_view @ extinction_per_species(atmosphere, config.species)  # [..., S, L]
 
     # Illumination map: the sun's zenith cosine at each sample, mu_s = (r0 mu_s0 + t nu) / r.
     r0 = R + altitude[..., None]
     mu_s = jnp.clip((r0 * mu_s0 + t * nu[..., None]) / (R + h), -1.0, 1.0)
-    tau_sun, visible = illumination(atmosphere, table, h, mu_s)
+    tau_sun, visible = illumination(atmosphere, table, h, mu_s, config.has("shadow"))
 
     # Log-linear segments of exp(g_s), g_s = log rho_s - tau_sun - tau_view (and without tau_sun).
-    g_view = log_rho[..., None, :] - tau_view[..., :, None]  # [..., S, L, 2]
+    g_view = log_rho[..., None, :] - tau_view[..., :, None]  # [..., S, L, n]
     g_sun = g_view - tau_sun[..., :, None]
     mean_visible = 0.5 * (visible[..., :-1] + visible[..., 1:])[..., None, None]
     sun_segments = loglinear_segment_integral(g_sun[..., :-1, :, :], g_sun[..., 1:, :, :], dt) * mean_visible
@@ -196,9 +203,9 @@ def single_scattering_maps(
     orders = None if multiple is not None else higher_orders
     rays = trace_rays(atmosphere, table, sun_direction, view_directions, viewer_altitude_m, config)
     nu = jnp.clip(jnp.sum(view_directions * jnp.asarray(sun_direction), axis=-1), -1.0, 1.0)
-    phases = jnp.stack([rayleigh_phase(nu), mie_phase(atmosphere.mie_phase_function, nu, atmosphere.mie_g)], axis=-1)
-    beta = scattering_per_species(atmosphere).T  # [L, 2]
-    weights = beta * phases[..., None, :]  # [..., L, 2]
+    phases = species_phases(atmosphere, nu, config.scatterers)  # [..., n]
+    beta = scattering_per_species(atmosphere, config.scatterers).T  # [L, n]
+    weights = beta * phases[..., None, :]  # [..., L, n]
     scattering = jnp.sum(rays.sun_segments * weights[..., None, :, :], axis=-1)  # [..., S-1, L]
     if multiple is not None:
         from ._multiple import lookup_multiple_scattering
@@ -214,9 +221,10 @@ def single_scattering_maps(
     if multiple is not None:
         # A Lambertian ground seen at the end of the ray: (albedo / pi) (E_sun + E_sky), with the
         # isotropic multiple-scattering radiance psi giving E_sky = pi psi at the ground.
-        ground = ground_irradiance(rays) / jnp.pi + jnp.where(rays.samples.hits_ground[..., None], psi[..., -1, :], 0.0)
-        radiance = radiance + atmosphere.ground_albedo * ground * jnp.exp(-rays.tau_view[..., -1, :])
-    if orders is not None:
+        if config.has("ground"):
+            ground = ground_irradiance(rays) / jnp.pi + jnp.where(rays.samples.hits_ground[..., None], psi[..., -1, :], 0.0)
+            radiance = radiance + atmosphere.ground_albedo * ground * jnp.exp(-rays.tau_view[..., -1, :])
+    if orders is not None and config.has("ground"):
         from ._orders import ground_reflection
 
         direct = atmosphere.ground_albedo / jnp.pi * ground_irradiance(rays) * jnp.exp(-rays.tau_view[..., -1, :])
@@ -226,8 +234,8 @@ def single_scattering_maps(
         samples=rays.samples,
         density=rays.density,
         illumination=jnp.exp(-rays.tau_sun) * rays.visible[..., None],
-        rayleigh_phase=phases[..., 0],
-        mie_phase=phases[..., 1],
+        rayleigh_phase=_phase_map(phases, config.scatterers, "rayleigh"),
+        mie_phase=_phase_map(phases, config.scatterers, "aerosol"),
         attenuation=jnp.exp(-rays.tau_view),
         scattering=scattering,
         radiance=radiance,
@@ -255,9 +263,16 @@ def _higher_order_segments(atmosphere, orders, rays: RayIntegrals, view_directio
     chunk = min(config.second_order_ray_batch, flat[0].shape[0])
     q = jax.lax.map(lambda a: second_order_source(orders.single, atmosphere, *a, config, per_sample=True), tuple(flat),
                     batch_size=chunk)
-    q = q.reshape(batch + q.shape[1:])  # [..., S, L, 2]
+    q = q.reshape(batch + q.shape[1:])  # [..., S, L, n]
     if orders.source is not None:
         q = q + lookup_direction_table(orders.source, atmosphere, h, mu_v, rays.mu_s, nu)
     mean_q = 0.5 * (q[..., :-1, :, :] + q[..., 1:, :, :])
-    beta = scattering_per_species(atmosphere).T
+    beta = scattering_per_species(atmosphere, config.scatterers).T
     return jnp.sum(rays.view_segments * beta * mean_q, axis=-1)
+
+
+def _phase_map(phases, scatterers, name):
+    """The phase map of scatterer ``name`` from ``phases [..., n]``, or 0 where it is left out."""
+    if name in scatterers:
+        return phases[..., scatterers.index(name)]
+    return jnp.zeros(phases.shape[:-1], phases.dtype)

@@ -229,8 +229,10 @@ def _sun_transmittance(atmosphere, sun, altitude, config):
 def sun_transmittance_pure(atmosphere, sun, altitude, config):
     """Direct-beam transmittance ``[L]`` (pure; see :func:`sun_transmittance`)."""
     samples = ray_samples(atmosphere, altitude, sun[2], config)
-    _, _, column = view_ray_columns(atmosphere, samples)
-    tau = column[..., -1, :] @ extinction_per_species(atmosphere)
+    _, _, column = view_ray_columns(atmosphere, samples, config.species)
+    tau = column[..., -1, :] @ extinction_per_species(atmosphere, config.species)
+    if not config.has("shadow"):
+        return jnp.where(samples.hits_ground, 0.0, jnp.exp(-tau))
     visible = sun_visible_fraction(atmosphere, jnp.minimum(altitude, atmosphere.top_altitude_m), sun[2])
     return jnp.where(samples.hits_ground, 0.0, jnp.exp(-tau) * visible)
 

@@ -24,18 +24,20 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._atmosphere import exponential_log_density, ozone_density, scale_heights
+from ._atmosphere import SPECIES, exponential_log_density, ozone_density, scale_heights
 from ._config import SkyConfig
 from ._geometry import distance_to_top
 from ._safe import loglinear_segment_integral, safe_divide, safe_sqrt
 
 
 class TransmittanceTable(eqx.Module):
-    """Logarithms of the column densities to the top, ``log(N + eps)`` ``[species=3, n_r, n_mu]``
-    (Rayleigh, aerosol, ozone; N and eps in m), and ``eps [3]`` [m]."""
+    """Logarithms of the column densities to the top, ``log(N + eps)`` ``[species, n_r, n_mu]``
+    (N and eps in m), and ``eps [species]`` [m]; ``species`` (static) names them: by default
+    ("rayleigh", "aerosol", "ozone"), fewer when a configuration drops an effect."""
 
     log_column: jax.Array
     epsilon_m: jax.Array
+    species: tuple = eqx.field(static=True, default=SPECIES)
 
 
 def _horizon_radius(atmosphere):
@@ -74,8 +76,9 @@ def altitude_mu_from_uv(atmosphere, x_r, x_mu):
     return altitude, jnp.clip(mu, -1.0, 1.0)
 
 
-def compute_column_to_top(atmosphere, altitude_m, mu, steps: int):
-    """Column densities ``[..., 3]`` [m] from (altitude, mu) to the top, by direct quadrature.
+def compute_column_to_top(atmosphere, altitude_m, mu, steps: int, species=SPECIES):
+    """Column densities ``[..., len(species)]`` [m] from (altitude, mu) to the top, by direct
+    quadrature, for the static ``species`` (default Rayleigh, aerosol, ozone).
 
     ``steps`` segments with ``t_j = d (j / steps)^2`` (dense near the start, where an upward ray
     sees its densest air). Exponential species use the log-linear rule (exact for a constant
@@ -92,11 +95,12 @@ def compute_column_to_top(atmosphere, altitude_m, mu, steps: int):
     h_t = jnp.maximum(altitude_m[..., None] + rise / (r_t + r), 0.0)
     dt = jnp.diff(t, axis=-1)
     columns = []
-    for scale in scale_heights(atmosphere):
+    for scale in scale_heights(atmosphere, species):
         log_rho = exponential_log_density(h_t, scale)
         columns.append(jnp.sum(loglinear_segment_integral(log_rho[..., :-1], log_rho[..., 1:], dt), axis=-1))
-    rho_o = ozone_density(atmosphere, h_t)
-    columns.append(jnp.sum(0.5 * (rho_o[..., :-1] + rho_o[..., 1:]) * dt, axis=-1))
+    if "ozone" in species:
+        rho_o = ozone_density(atmosphere, h_t)
+        columns.append(jnp.sum(0.5 * (rho_o[..., :-1] + rho_o[..., 1:]) * dt, axis=-1))
     return jnp.stack(columns, axis=-1)
 
 
@@ -107,18 +111,22 @@ def transmittance_table(atmosphere, config: SkyConfig) -> TransmittanceTable:
     x_r = jnp.linspace(0.0, 1.0, n_r, dtype=dtype)
     x_mu = jnp.linspace(0.0, 1.0, n_mu, dtype=dtype)
     altitude, mu = altitude_mu_from_uv(atmosphere, x_r[:, None], x_mu[None, :])
-    column = compute_column_to_top(atmosphere, altitude, mu, config.transmittance_steps)
-    epsilon = _column_epsilon(atmosphere)
-    return TransmittanceTable(log_column=jnp.moveaxis(jnp.log(column + epsilon), -1, 0), epsilon_m=epsilon)
+    species = config.species
+    column = compute_column_to_top(atmosphere, altitude, mu, config.transmittance_steps, species)
+    epsilon = _column_epsilon(atmosphere, species)
+    return TransmittanceTable(log_column=jnp.moveaxis(jnp.log(column + epsilon), -1, 0), epsilon_m=epsilon,
+                              species=species)
 
 
-def _column_epsilon(atmosphere):
-    scales = jnp.concatenate([scale_heights(atmosphere), atmosphere.ozone_half_width_m[None]])
-    return 1e-6 * scales
+def _column_epsilon(atmosphere, species=SPECIES):
+    scales = [scale_heights(atmosphere, species)]
+    if "ozone" in species:
+        scales.append(atmosphere.ozone_half_width_m[None])
+    return 1e-6 * jnp.concatenate(scales)
 
 
 def lookup_column_to_top(table: TransmittanceTable, atmosphere, altitude_m, mu):
-    """Column densities ``[..., 3]`` [m] to the top, bilinearly interpolated from the table.
+    """Column densities ``[..., species]`` [m] to the top, bilinearly interpolated from the table.
 
     Directions below the horizon get the horizon's value (callers multiply by the visible fraction
     of the sun, which is 0 there).
@@ -133,7 +141,7 @@ def lookup_column_to_top(table: TransmittanceTable, atmosphere, altitude_m, mu):
     j0 = jnp.clip(jnp.floor(v).astype(jnp.int32), 0, n_mu - 2)
     fu = (u - i0)[..., None]
     fv = (v - j0)[..., None]
-    table_last = jnp.moveaxis(table.log_column, 0, -1)  # [n_r, n_mu, 3]
+    table_last = jnp.moveaxis(table.log_column, 0, -1)  # [n_r, n_mu, species]
 
     def along_r(j):
         return jnp.exp((1.0 - fu) * table_last[i0, j] + fu * table_last[i0 + 1, j])
