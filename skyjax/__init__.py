@@ -32,7 +32,7 @@ from ._colour import (
     spectrum_to_xyz_matrix as spectrum_to_xyz_matrix,
     xyz_from_spectrum as xyz_from_spectrum,
 )
-from ._config import SkyConfig as SkyConfig
+from ._config import EFFECTS as EFFECTS, SkyConfig as SkyConfig
 from ._geometry import (
     azimuth_elevation as azimuth_elevation,
     direction as direction,
@@ -50,6 +50,7 @@ from ._phase import (
     henyey_greenstein_phase as henyey_greenstein_phase,
     rayleigh_phase as rayleigh_phase,
 )
+from ._scene import Scene as Scene, choose_config as choose_config, explain_choice as explain_choice
 from ._single import ScatteringMaps as ScatteringMaps
 from ._solar import solar_position as solar_position
 from ._sky import (
