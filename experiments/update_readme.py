@@ -64,6 +64,21 @@ are not); the batch API is there to bound memory and to spread skies over severa
     return text
 
 
+def orders_table():
+    b = _load("bench_orders.json")
+    out = ["| case | sun elevation | lower [s] | compile [s] | steady [ms] (IQR) | XLA working memory [MiB] | GFLOP |",
+           "|---|---|---|---|---|---|---|"]
+    for r in b["results"]:
+        out.append(f"| {r['case']} | {r['sun_elevation_deg']:.0f}° | {r['lower_s']:.2f} | {r['compile_s']:.2f} | "
+                   f"{1e3 * r['steady_median_s']:.0f} ({1e3 * r['steady_iqr_s']:.0f}) | {r['temp_bytes'] / 2**20:.0f} | "
+                   f"{r['flops'] / 1e9:.2f} |")
+    out += ["", "| stage (orders 1-2 unless named) | steady [ms] |", "|---|---|"]
+    for st in b["stages"]:
+        out.append(f"| {st['stage']} | {1e3 * st['steady_median_s']:.0f} |")
+    out.append(f"\nPeak resident memory of the benchmark process: {max(r['peak_rss_mb'] for r in b['results']):.0f} MiB.")
+    return "\n".join(out) + "\n"
+
+
 def replace_between(text, start, end, new):
     i = text.index(start) + len(start)
     j = text.index(end, i)
@@ -75,6 +90,8 @@ def main():
         text = f.read()
     text = replace_between(text, "<!-- bench_single -->\n", "<!-- /bench_single -->", single_table())
     text = replace_between(text, "<!-- bench_jit -->\n", "<!-- /bench_jit -->", jit_section())
+    if "<!-- bench_orders -->" in text:
+        text = replace_between(text, "<!-- bench_orders -->\n", "<!-- /bench_orders -->", orders_table())
     with open(README + ".tmp", "w") as f:
         f.write(text)
     os.replace(README + ".tmp", README)
