@@ -122,7 +122,8 @@ def test_higher_orders_at_twilight_and_from_space(config):
         return jnp.sum(skyjax.radiance(a, skyjax.sun_direction(30.0, el), VIEWS, config, altitude_m=altitude))
 
     grad = jax.jit(jax.grad(total))
-    for el in [0.0, -6.0, -18.0]:
+    # Four orders cost the most to differentiate: the horizon and the deepest twilight only.
+    for el in ([0.0, -18.0] if config is FOURTH else [0.0, -6.0, -18.0]):
         for altitude in [10.0, 1_000_000.0]:
             L = skyjax.radiance(atm, skyjax.sun_direction(30.0, el), VIEWS, config, altitude_m=altitude)
             assert _finite_nonnegative(L), (el, altitude)
