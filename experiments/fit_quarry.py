@@ -21,7 +21,10 @@ Writes experiments/results/fit_quarry.json and fit_quarry.png (photo, fitted mod
 exposure, residual map). Times the first call (compilation included) and the steady state. Run
 from the repository root:
 
-    PYTHONPATH=. python experiments/fit_quarry.py
+    PYTHONPATH=. python experiments/fit_quarry.py [--fast]
+
+``--fast`` fits with a cheaper model (24 x 48 map, 12 shells, coarser tables) and writes
+experiments/results/fit_quarry_fast.json.
 """
 
 from __future__ import annotations
@@ -49,9 +52,15 @@ GROUND_ALBEDO = 0.3
 # The model: the sky map (48 x 96 over the sky dome) interpolated at the pixels (model="map").
 CONFIG = skyjax.SkyConfig(shell_count=24, multiple_scattering="isotropic", map_shape=(48, 96))
 MODEL = "map"
+# A cheaper model for the time target (``--fast``): a 24 x 48 map, 12 shells, coarser tables.
+FAST = skyjax.SkyConfig(shell_count=12, multiple_scattering="isotropic", map_shape=(24, 48),
+                        transmittance_shape=(32, 64), multiple_scattering_shape=(8, 16),
+                        multiple_scattering_directions=16, multiple_scattering_shells=8)
 
 
-def main():
+def main(fast=False):
+    config = FAST if fast else CONFIG
+    name = "fit_quarry_fast" if fast else "fit_quarry"
     with open(os.path.join(PHOTO, "derived_sun_and_irradiance.json")) as f:
         derived = json.load(f)
     channels, _ = skyjax.read_exr(os.path.join(PHOTO, "quarry_01_1k.exr"))
@@ -69,12 +78,12 @@ def main():
                   channel_matrix=skyjax.spectrum_to_linear_srgb_matrix(wavelengths), exposure="per_channel",
                   residual="log", model=MODEL)
     t = time.perf_counter()
-    result = skyjax.fit(atmosphere, sun, views, image, CONFIG, **kwargs)
+    result = skyjax.fit(atmosphere, sun, views, image, config, **kwargs)
     first = time.perf_counter() - t
     steady = []
     for _ in range(1):
         t = time.perf_counter()
-        skyjax.fit(atmosphere, sun, views, image, CONFIG, **kwargs)
+        skyjax.fit(atmosphere, sun, views, image, config, **kwargs)
         steady.append(time.perf_counter() - t)
     print(result.table())
     print(f"first call {first:.1f} s (compilation included), steady state {np.median(steady):.2f} s "
@@ -96,18 +105,19 @@ def main():
                     "valid_pixels": int(valid.sum())},
            "sun_azimuth_deg_image_frame": derived["sun_column_angle_deg_from_left_edge"],
            "sun_elevation_deg": derived["sun_elevation_deg_from_image"], "ground_albedo_fixed": GROUND_ALBEDO,
-           "wavelengths_nm": list(wavelengths), "config": CONFIG.to_dict(),
+           "wavelengths_nm": list(wavelengths), "config": config.to_dict(),
            "first_call_s": first, "steady_s": float(np.median(steady)), "steady_runs_s": steady,
            "log_residual_rms_per_channel": per_channel_rms,
            "mean_log_residual_by_elevation_deg": by_elevation,
            "mean_log_residual_by_angle_from_sun_deg": by_sun_angle,
            "fit": result.to_dict()}
     os.makedirs(RESULTS, exist_ok=True)
-    tmp = os.path.join(RESULTS, ".fit_quarry.json.tmp")
+    tmp = os.path.join(RESULTS, f".{name}.json.tmp")
     with open(tmp, "w") as f:
         json.dump(out, f, indent=1)
-    os.replace(tmp, os.path.join(RESULTS, "fit_quarry.json"))
-    plot(image, result, valid)
+    os.replace(tmp, os.path.join(RESULTS, f"{name}.json"))
+    if not fast:
+        plot(image, result, valid)
 
 
 def plot(image, result, valid):
@@ -138,4 +148,4 @@ def plot(image, result, valid):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(fast="--fast" in sys.argv[1:]))
