@@ -18,6 +18,15 @@ EFFECTS = ("rayleigh", "mie", "ozone", "multiple", "ground", "shadow", "sun_disk
 _SPECIES_EFFECT = (("rayleigh", "rayleigh"), ("aerosol", "mie"), ("ozone", "ozone"))
 
 
+# Named presets of SkyConfig.preset: field values (the rest default).
+PRESETS = {
+    "draft": dict(shell_count=10, shell_placement="uniform"),
+    "fast": dict(shell_count=10, multiple_scattering="isotropic"),
+    "high": dict(orders=5, n_omega=15),
+    "reference": dict(orders=6, n_omega=64, shell_count=100, transmittance_shape=(128, 256), transmittance_steps=128),
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class SkyConfig:
     """Resolution and method choices of a sky computation.
@@ -202,6 +211,28 @@ class SkyConfig:
 
     def replace(self, **changes) -> "SkyConfig":
         return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def preset(cls, name: str, **changes) -> "SkyConfig":
+        """A named quality preset (:data:`PRESETS`), with any field changed by ``changes``.
+
+        Each is a point of the measured accuracy-time front (``experiments/accuracy_vs_time.py``,
+        errors against a float64 reference of all orders, median over the 16 x 32 sky map, for a
+        clear noon / low sun (5°) / hazy sky; steady time of that map on a 2-core CPU, float32):
+
+        - ``"draft"``: single scattering, 10 uniform shells: 6 ms; 26 / 22 / 29 % (all multiple
+          scattering missing: a quick look only).
+        - ``"fast"``: the isotropic multiple-scattering table, 10 shells: 60 ms; 0.8 / 3.4 / 4.7 %,
+          CIELAB ΔE 0.3 / 0.9 / 1.4.
+        - ``"high"``: five exact orders, 15 directions: 3.8 s; 0.27 / 0.51 / 2.0 % (up to 12-110 %
+          in views at the horizon toward a low sun).
+        - ``"reference"``: six exact orders, 64 directions, 100 shells, fine transmittance table
+          (use it in float64): within 0.04 % (median) and 0.54 % (max) of DISORT, 0.3 % / 2.9 %
+          of a spherical Monte Carlo; minutes per map.
+        """
+        if name not in PRESETS:
+            raise ValueError(f"SkyConfig.preset name must be one of {tuple(PRESETS)}, got {name!r}")
+        return cls(**{**PRESETS[name], **changes})
 
     def to_dict(self) -> dict:
         out = dataclasses.asdict(self)

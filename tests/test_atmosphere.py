@@ -108,3 +108,15 @@ def test_invalid_values_are_refused_inside_jit():
     assert np.all(np.isfinite(np.asarray(zenith(1.0))))
     with pytest.raises(Exception, match="aerosol_density"):
         zenith(-1.0).block_until_ready()
+
+
+def test_quality_presets():
+    # The presets are the measured accuracy-time front's points (experiments/accuracy_vs_time.py);
+    # here: they build valid configurations, take overrides, and unknown names are refused.
+    fast = skyjax.SkyConfig.preset("fast")
+    assert fast.multiple_scattering == "isotropic" and fast.shell_count == 10
+    assert skyjax.SkyConfig.preset("high").orders == 5
+    assert skyjax.SkyConfig.preset("reference", map_shape=(8, 16)).map_shape == (8, 16)
+    assert skyjax.SkyConfig.preset("draft").orders == 1
+    with pytest.raises(ValueError, match="draft"):
+        skyjax.SkyConfig.preset("ultra")
