@@ -228,7 +228,7 @@ class SkyConfig:
           in views at the horizon toward a low sun).
         - ``"reference"``: six exact orders, 64 directions, 100 shells, fine transmittance table
           (use it in float64): within 0.04 % (median) and 0.54 % (max) of DISORT, 0.3 % / 2.9 %
-          of a spherical Monte Carlo; minutes per map.
+          of a spherical Monte Carlo (not timed: the slowest).
         """
         if name not in PRESETS:
             raise ValueError(f"SkyConfig.preset name must be one of {tuple(PRESETS)}, got {name!r}")
