@@ -15,7 +15,6 @@ Units: metres, 1/m, nm, radians (module docstring of :mod:`skyjax`).
 
 from __future__ import annotations
 
-import math
 
 import equinox as eqx
 import jax

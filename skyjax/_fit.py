@@ -61,7 +61,6 @@ from ._geometry import direction
 from ._image import projection_directions
 from ._safe import safe_divide
 from ._sky import (
-    UNITS,
     SkyMap,
     canonical_atmosphere,
     check_types,

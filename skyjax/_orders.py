@@ -42,7 +42,8 @@ from ._second import (
     single_scattering_table,
     table_altitudes,
 )
-from ._single import ground_irradiance, trace_rays
+from ._safe import safe_sqrt
+from ._single import trace_rays
 from ._transmittance import TransmittanceTable
 
 # Quadrature of the ground irradiance: Gauss-Legendre in the zenith cosine x uniform azimuths.
@@ -95,7 +96,7 @@ def ground_irradiance_table(incoming, atmosphere, n_mus):
     dtype = atmosphere.bottom_radius_m.dtype
     dirs, weights = (jnp.asarray(a, dtype) for a in _irradiance_directions())
     mu_s = jnp.linspace(MU_S_MIN, 1.0, n_mus, dtype=dtype)[:, None]
-    sin_s = jnp.sqrt((1.0 - mu_s) * (1.0 + mu_s))
+    sin_s = safe_sqrt((1.0 - mu_s) * (1.0 + mu_s))
     nu = jnp.clip(dirs[:, 2] * mu_s + dirs[:, 0] * sin_s, -1.0, 1.0)  # [n_mus, n]
     shape = nu.shape
     radiance = incoming(jnp.zeros(shape, dtype), jnp.broadcast_to(dirs[:, 2], shape), jnp.broadcast_to(mu_s, shape), nu)

@@ -1,6 +1,5 @@
 """The pinhole camera: pointing conventions and pixel <-> direction round trips."""
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 

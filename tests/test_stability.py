@@ -1,6 +1,5 @@
 """Hard cases stay finite, non-negative and differentiable; images have no seams."""
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np

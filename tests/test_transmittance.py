@@ -15,7 +15,6 @@ from skyjax._transmittance import (
 )
 
 from conftest import alien_atmosphere
-from helpers import views_from_zenith_azimuth
 
 
 def _vertical_column(h, H, top):
