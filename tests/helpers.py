@@ -1,9 +1,12 @@
-"""Test helpers: view directions from angles, finite differences."""
+"""Test helpers: view directions from angles, finite differences, the optically thin limit."""
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
 import skyjax
+
+from conftest import alien_atmosphere
 
 
 def views_from_zenith_azimuth(view_zenith_deg, azimuth_deg):
@@ -15,3 +18,23 @@ def views_from_zenith_azimuth(view_zenith_deg, azimuth_deg):
 def central_difference(f, x, step):
     """``(f(x + step) - f(x - step)) / (2 step)`` for a scalar parameter."""
     return (f(x + step) - f(x - step)) / (2.0 * step)
+
+
+def thin_limit_growth(config, lower_config, scale=1e-3):
+    """How the orders ``config`` adds to ``lower_config`` grow with the scattering coefficients.
+
+    In an optically thin atmosphere (the black-ground alien atmosphere of ``conftest`` with its
+    air and aerosol densities set to ``scale``; tau ~ 1e-3 at 1e-3) order k is proportional to the
+    k-th power of the coefficients, so doubling them multiplies the excess
+    ``L(config) - L(lower_config)`` by 2^k, to O(tau). Returns that ratio ``[views, L]`` for
+    three views (zenith, 50 and 80 deg from it) and the sun at 40 deg elevation.
+    """
+    views = views_from_zenith_azimuth(np.array([0.0, 50.0, 80.0]), np.array([0.0, 90.0, 180.0]))
+    sun = skyjax.sun_direction(30.0, 40.0)
+
+    def excess(density):
+        base = alien_atmosphere(ground_albedo=0.0)
+        atm = eqx.tree_at(lambda a: (a.rayleigh_density, a.aerosol_density), base, (jnp.asarray(density), jnp.asarray(density)))
+        return np.asarray(skyjax.radiance(atm, sun, views, config)) - np.asarray(skyjax.radiance(atm, sun, views, lower_config))
+
+    return excess(2.0 * scale) / excess(scale)

@@ -2,7 +2,6 @@
 
 import os
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -10,8 +9,7 @@ import pytest
 
 import skyjax
 
-from conftest import alien_atmosphere
-from helpers import views_from_zenith_azimuth
+from helpers import thin_limit_growth, views_from_zenith_azimuth
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_reference.npz")
 MS = skyjax.SkyConfig(multiple_scattering="isotropic")
@@ -51,15 +49,7 @@ def test_multiple_scattering_grows_as_the_square_of_the_coefficients(x64):
     # In the optically thin limit single scattering is linear in the scattering coefficients and
     # every higher order at least quadratic: doubling them multiplies the excess over single
     # scattering by 4 (to O(tau)); with tau ~ 1e-3 here, within 2 %.
-    views = views_from_zenith_azimuth(np.array([0.0, 50.0, 80.0]), np.array([0.0, 90.0, 180.0]))
-    sun = skyjax.sun_direction(30.0, 40.0)
-
-    def excess(scale):
-        base = alien_atmosphere(ground_albedo=0.0)
-        atm = eqx.tree_at(lambda a: (a.rayleigh_density, a.aerosol_density), base, (jnp.asarray(scale), jnp.asarray(scale)))
-        return (np.asarray(skyjax.radiance(atm, sun, views, MS)) - np.asarray(skyjax.radiance(atm, sun, views)))
-
-    ratio = excess(2e-3) / excess(1e-3)
+    ratio = thin_limit_growth(MS, skyjax.SkyConfig())
     np.testing.assert_allclose(ratio, 4.0, rtol=0.02)
 
 

@@ -2,15 +2,13 @@
 
 import os
 
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import skyjax
 
-from conftest import alien_atmosphere
-from helpers import views_from_zenith_azimuth
+from helpers import thin_limit_growth, views_from_zenith_azimuth
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_reference.npz")
 # Five orders carry all but ~0.1 % of the clear sky's radiance (measured: orders 5 -> 8 change the
@@ -85,15 +83,7 @@ def test_third_order_grows_as_the_cube_of_the_coefficients(x64):
     # In the optically thin limit order k is proportional to the k-th power of the scattering
     # coefficients: doubling them multiplies order 3 (orders 1-3 minus orders 1-2) by 8, to O(tau)
     # (tau ~ 1e-3 here: within 2 %). The ground is black, so no reflection adds a lower power.
-    views = views_from_zenith_azimuth(np.array([0.0, 50.0, 80.0]), np.array([0.0, 90.0, 180.0]))
-    sun = skyjax.sun_direction(30.0, 40.0)
-
-    def third(scale):
-        base = alien_atmosphere(ground_albedo=0.0)
-        atm = eqx.tree_at(lambda a: (a.rayleigh_density, a.aerosol_density), base, (jnp.asarray(scale), jnp.asarray(scale)))
-        return np.asarray(skyjax.radiance(atm, sun, views, SMALL)) - np.asarray(skyjax.radiance(atm, sun, views, SMALL.replace(orders=2)))
-
-    np.testing.assert_allclose(third(2e-3) / third(1e-3), 8.0, rtol=0.02)
+    np.testing.assert_allclose(thin_limit_growth(SMALL, SMALL.replace(orders=2)), 8.0, rtol=0.02)
 
 
 def test_ground_reflection_brightens_the_sky_in_proportion_to_the_albedo(x64):

@@ -2,7 +2,6 @@
 
 import os
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -10,8 +9,7 @@ import pytest
 
 import skyjax
 
-from conftest import alien_atmosphere
-from helpers import views_from_zenith_azimuth
+from helpers import thin_limit_growth, views_from_zenith_azimuth
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_reference.npz")
 
@@ -34,16 +32,8 @@ def test_second_order_matches_the_monte_carlo_order_two_tally(x64):
 
 def test_second_order_grows_as_the_square_of_the_coefficients(x64):
     # Order 2 is exactly quadratic in the scattering coefficients in the thin limit.
-    views = views_from_zenith_azimuth(np.array([0.0, 50.0, 80.0]), np.array([0.0, 90.0, 180.0]))
-    sun = skyjax.sun_direction(30.0, 40.0)
     config = skyjax.SkyConfig(orders=2, shell_count=16, second_order_table_shape=(8, 16, 8, 8))
-
-    def excess(scale):
-        base = alien_atmosphere(ground_albedo=0.0)
-        atm = eqx.tree_at(lambda a: (a.rayleigh_density, a.aerosol_density), base, (jnp.asarray(scale), jnp.asarray(scale)))
-        return np.asarray(skyjax.radiance(atm, sun, views, config)) - np.asarray(skyjax.radiance(atm, sun, views, config.replace(orders=1)))
-
-    np.testing.assert_allclose(excess(2e-3) / excess(1e-3), 4.0, rtol=0.02)
+    np.testing.assert_allclose(thin_limit_growth(config, config.replace(orders=1)), 4.0, rtol=0.02)
 
 
 def test_error_falls_with_the_number_of_sampling_directions(x64):
