@@ -59,15 +59,29 @@ from ._phase import (
     henyey_greenstein_phase as henyey_greenstein_phase,
     rayleigh_phase as rayleigh_phase,
 )
+from ._plan import (
+    Option as Option,
+    Plan as Plan,
+    candidate_config as candidate_config,
+    describe_plan as describe_plan,
+    plan as plan,
+    planner_candidates as planner_candidates,
+    predicted_error as predicted_error,
+    predicted_time as predicted_time,
+)
 from ._scene import Scene as Scene, choose_config as choose_config, explain_choice as explain_choice
 from ._single import ScatteringMaps as ScatteringMaps
 from ._solar import solar_position as solar_position
 from ._sky import (
     SkyMap as SkyMap,
+    SkyTables as SkyTables,
     radiance as radiance,
+    radiance_from_tables as radiance_from_tables,
     sample_sky_map as sample_sky_map,
     scattering_maps as scattering_maps,
     sky_map as sky_map,
+    sky_map_from_tables as sky_map_from_tables,
+    sky_tables as sky_tables,
     sun_transmittance as sun_transmittance,
 )
 from ._image import (

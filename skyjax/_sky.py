@@ -273,3 +273,70 @@ def sample_sky_map(sky: SkyMap, view_directions):
     top = rad[r0 + 1, c0] * (1 - fc) + rad[r0 + 1, c1] * fc
     bottom = rad[r0, c0] * (1 - fc) + rad[r0, c1] * fc
     return bottom * (1 - fr) + top * fr
+
+
+class SkyTables(eqx.Module):
+    """The tables of one atmosphere and configuration, computed once for many suns and views.
+
+    Every table is over altitude and sun zenith angle (and, for the exact orders, view zenith and
+    sun-view angles), never over one sun direction or viewer: :func:`sky_tables` builds them once
+    and :func:`radiance_from_tables` / :func:`sky_map_from_tables` then cost only the view rays
+    (for five exact orders the tables are 3.3 s of a 4.7 s call; README, "Scattering orders").
+    Differentiable like every other result (a pytree of arrays).
+
+    Fields:
+        atmosphere: the (checked) atmosphere the tables were computed for.
+        transmittance: the transmittance table.
+        multiple: the isotropic multiple-scattering table, the exact orders' tables, or None.
+        config: the configuration (static).
+    """
+
+    atmosphere: Atmosphere
+    transmittance: object
+    multiple: object
+    config: SkyConfig = eqx.field(static=True)
+
+
+@eqx.filter_jit
+def _sky_tables(atmosphere, config):
+    TRACE_COUNTS["sky_tables"] += 1
+    atmosphere = checked(atmosphere)
+    table, multiple = precompute_tables(atmosphere, config)
+    return SkyTables(atmosphere=atmosphere, transmittance=table, multiple=multiple, config=config)
+
+
+def sky_tables(atmosphere: Atmosphere, config: SkyConfig = SkyConfig()) -> SkyTables:
+    """Every table ``config`` needs for ``atmosphere`` (see :class:`SkyTables`)."""
+    check_types(atmosphere, config, "relative")
+    return _sky_tables(canonical_atmosphere(atmosphere), config)
+
+
+@eqx.filter_jit
+def _radiance_from_tables(tables, sun, views, altitude, units):
+    TRACE_COUNTS["radiance_from_tables"] += 1
+    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
+    a = tables.atmosphere
+    return to_units(radiance_for_views(a, tables.transmittance, sun, views, altitude, tables.config, tables.multiple), a, units)
+
+
+def _check_tables(tables, sun_direction, altitude_m, units):
+    if not isinstance(tables, SkyTables):
+        raise TypeError(f"tables must be a skyjax.SkyTables (from skyjax.sky_tables), got {type(tables).__name__}")
+    return _check_inputs(tables.atmosphere, sun_direction, altitude_m, tables.config, units)[1:]
+
+
+def radiance_from_tables(tables: SkyTables, sun_direction, view_directions, *, altitude_m=10.0, units="relative"):
+    """:func:`radiance` from tables built once by :func:`sky_tables`: the same result (to float
+    rounding) for any sun direction, views and viewer altitude, without recomputing the tables."""
+    sun, altitude = _check_tables(tables, sun_direction, altitude_m, units)
+    views = checked_view_directions(view_directions, sun.dtype)
+    return _radiance_from_tables(tables, sun, views, altitude, units)
+
+
+def sky_map_from_tables(tables: SkyTables, sun_direction, *, altitude_m=10.0, units="relative") -> SkyMap:
+    """:func:`sky_map` from tables built once by :func:`sky_tables`."""
+    sun, altitude = _check_tables(tables, sun_direction, altitude_m, units)
+    elevation, azimuth, views = map_directions(tables.config, sun.dtype)
+    radiance = _radiance_from_tables(tables, sun, views, altitude, units)
+    return SkyMap(radiance=radiance, elevation=elevation, azimuth=azimuth, wavelengths_nm=tables.atmosphere.wavelengths_nm,
+                  sun_direction=sun, units=units)

@@ -1,0 +1,76 @@
+"""Tables computed once, then many suns and views: the same sky as the one-call functions."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import skyjax
+from skyjax._sky import TRACE_COUNTS
+
+from helpers import views_from_zenith_azimuth
+
+VIEWS = views_from_zenith_azimuth(np.array([0.0, 45.0, 85.0, 100.0])[:, None], np.array([0.0, 90.0, 180.0])[None, :])
+SINGLE = skyjax.SkyConfig(shell_count=12, map_shape=(6, 8))
+ISOTROPIC = SINGLE.replace(multiple_scattering="isotropic", multiple_scattering_shape=(8, 8), multiple_scattering_directions=16,
+                           multiple_scattering_shells=8)
+ORDERS = SINGLE.replace(orders=3, n_omega=8, second_order_table_shape=(6, 8, 6, 4), second_order_shells=6)
+
+
+@pytest.mark.parametrize("config", [SINGLE, ISOTROPIC, ORDERS], ids=["single", "isotropic", "orders 3"])
+def test_from_tables_equals_one_call(config):
+    atm = skyjax.Atmosphere.earth(ground_albedo=0.3)
+    tables = skyjax.sky_tables(atm, config)
+    for elevation, altitude in [(30.0, 10.0), (2.0, 3000.0), (-3.0, 10.0)]:
+        sun = skyjax.sun_direction(120.0, elevation)
+        expected = np.asarray(skyjax.radiance(atm, sun, VIEWS, config, altitude_m=altitude, units="absolute"))
+        got = np.asarray(skyjax.radiance_from_tables(tables, sun, VIEWS, altitude_m=altitude, units="absolute"))
+        np.testing.assert_allclose(got, expected, rtol=1e-5, atol=0)
+
+
+def test_sky_map_from_tables_equals_sky_map():
+    atm = skyjax.Atmosphere.earth()
+    sun = skyjax.sun_direction(0.0, 20.0)
+    np.testing.assert_allclose(np.asarray(skyjax.sky_map_from_tables(skyjax.sky_tables(atm, SINGLE), sun).radiance),
+                               np.asarray(skyjax.sky_map(atm, sun, SINGLE).radiance), rtol=1e-5, atol=0)
+
+
+def test_tables_are_built_once_and_new_suns_do_not_recompile():
+    atm = skyjax.Atmosphere.earth()
+    before = TRACE_COUNTS.copy()
+    tables = skyjax.sky_tables(atm, ISOTROPIC)
+    for elevation in (5.0, 25.0, 60.0):
+        jax.block_until_ready(skyjax.radiance_from_tables(tables, skyjax.sun_direction(0.0, elevation), VIEWS, altitude_m=elevation))
+    assert TRACE_COUNTS["sky_tables"] - before["sky_tables"] <= 1
+    assert TRACE_COUNTS["radiance_from_tables"] - before["radiance_from_tables"] <= 1
+    assert TRACE_COUNTS["radiance"] == before["radiance"]
+
+
+def test_gradient_through_the_tables_equals_the_one_call_gradient():
+    atm = skyjax.Atmosphere.earth()
+    sun = skyjax.sun_direction(0.0, 15.0)
+
+    def via_tables(density):
+        a = skyjax.Atmosphere.earth(aerosol_density=density)
+        return jnp.sum(skyjax.radiance_from_tables(skyjax.sky_tables(a, ISOTROPIC), sun, VIEWS))
+
+    def one_call(density):
+        return jnp.sum(skyjax.radiance(skyjax.Atmosphere.earth(aerosol_density=density), sun, VIEWS, ISOTROPIC))
+
+    g_tables, g_call = jax.grad(via_tables)(1.0), jax.grad(one_call)(1.0)
+    assert np.isfinite(g_tables) and g_tables != 0.0
+    np.testing.assert_allclose(g_tables, g_call, rtol=1e-4)
+    del atm
+
+
+def test_bad_input_is_named():
+    atm = skyjax.Atmosphere.earth()
+    tables = skyjax.sky_tables(atm, SINGLE)
+    with pytest.raises(TypeError, match="tables must be a skyjax.SkyTables"):
+        skyjax.radiance_from_tables(atm, skyjax.sun_direction(0.0, 10.0), VIEWS)
+    with pytest.raises(ValueError, match="sun_direction must be a unit vector"):
+        skyjax.radiance_from_tables(tables, jnp.array([0.0, 0.0, 2.0]), VIEWS)
+    with pytest.raises(ValueError, match="altitude_m must be finite and >= 0"):
+        skyjax.sky_map_from_tables(tables, skyjax.sun_direction(0.0, 10.0), altitude_m=-5.0)
+    with pytest.raises(TypeError, match="config must be a skyjax.SkyConfig"):
+        skyjax.sky_tables(atm, "fast")
