@@ -24,7 +24,7 @@ from jax.sharding import Mesh, PartitionSpec
 
 from ._atmosphere import Atmosphere, checked
 from ._config import SkyConfig
-from ._image import PROJECTIONS, SkyImage, projection_directions, sun_disk_radiance_with_transmittance
+from ._image import PROJECTIONS, SkyImage, image_radiance, projection_directions
 from ._sky import (
     TRACE_COUNTS,
     SkyMap,
@@ -34,8 +34,6 @@ from ._sky import (
     map_directions,
     precompute_tables,
     radiance_for_views,
-    sample_sky_map,
-    sun_transmittance_pure,
     to_units,
 )
 
@@ -202,21 +200,9 @@ def _make_image_body(config, units, projection, width, height, method, sun_disk)
         sun, stacked_atmosphere = inputs
         atmosphere = shared_atmosphere if stacked_atmosphere is None else checked(stacked_atmosphere)
         table, multiple = shared_table if stacked_atmosphere is None else precompute_tables(atmosphere, config)
-        dtype = atmosphere.bottom_radius_m.dtype
         dirs, mask = projection_directions(projection, width, height)
-        dirs = dirs.astype(dtype)
-        if method == "pixel":
-            rad = radiance_for_views(atmosphere, table, sun, dirs, altitude, config, multiple)
-        else:
-            elevation, azimuth, views = map_directions(config, dtype)
-            sky = SkyMap(radiance=radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple),
-                         elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun)
-            rad = sample_sky_map(sky, dirs)
-        if sun_disk:
-            transmitted = sun_transmittance_pure(atmosphere, sun, altitude, config)
-            rad = rad + sun_disk_radiance_with_transmittance(atmosphere, sun, dirs, transmitted, 0.75 * np.pi / height)
-        rad = to_units(rad, atmosphere, units)
-        return jnp.where(mask[..., None], rad, 0.0)
+        return image_radiance(atmosphere, table, multiple, sun, altitude, dirs, mask, config, method=method, sun_disk=sun_disk,
+                              limb_darkening=False, pixel_rad=np.pi / height, units=units)
 
     return body
 

@@ -14,10 +14,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._atmosphere import Atmosphere
+from ._atmosphere import Atmosphere, checked
 from ._config import SkyConfig
 from ._geometry import direction
-from ._sky import radiance, sample_sky_map, sky_map, sun_transmittance
+from ._sky import (
+    SkyMap,
+    _check_inputs,
+    map_directions,
+    precompute_tables,
+    radiance_for_views,
+    sample_sky_map,
+    sun_transmittance,
+    sun_transmittance_pure,
+    to_units,
+)
 
 PROJECTIONS = ("equirectangular", "fisheye")
 
@@ -126,24 +136,49 @@ def render_image(
     leaves them out (:func:`skyjax.choose_config` for a scene without the sun in view) skips them.
     A :class:`~skyjax.PinholeCamera` as ``camera`` replaces the projection (and its width and height).
     """
+    if method not in ("pixel", "map"):
+        raise ValueError(f"method must be 'pixel' or 'map', got {method!r}")
+    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
     if camera is not None:
         dirs, mask = camera.directions()
-        pixel_rad = 2.0 * jnp.tan(jnp.deg2rad(camera.fov_deg) / 2.0) / camera.width
+        pixel_rad = 2.0 * float(np.tan(np.deg2rad(camera.fov_deg) / 2.0)) / camera.width
     else:
         dirs, mask = projection_directions(projection, width, height)
         pixel_rad = np.pi / height  # angular size of a pixel in both projections
-    if method == "pixel":
-        rad = radiance(atmosphere, sun_direction, dirs, config, altitude_m=altitude_m, units=units)
-    elif method == "map":
-        rad = sample_sky_map(sky_map(atmosphere, sun_direction, config, altitude_m=altitude_m, units=units), dirs)
-    else:
-        raise ValueError(f"method must be 'pixel' or 'map', got {method!r}")
-    if sun_disk and config.has("sun_disk"):
-        disk = sun_disk_radiance(atmosphere, sun_direction, dirs, config, altitude_m=altitude_m,
-                                 min_angular_radius_rad=0.75 * pixel_rad,
-                                 limb_darkening=limb_darkening and config.has("limb_darkening"))
-        if units == "absolute":
-            disk = disk * atmosphere.solar_irradiance
-        rad = rad + disk
-    rad = jnp.where(mask[..., None], rad, 0.0)
+    rad = _render_image(atmosphere, sun, altitude, jnp.asarray(dirs, sun.dtype), jnp.asarray(mask), config, method,
+                        bool(sun_disk), bool(limb_darkening), float(pixel_rad), units)
     return SkyImage(radiance=rad, directions=dirs, mask=mask, wavelengths_nm=atmosphere.wavelengths_nm, units=units)
+
+
+@eqx.filter_jit
+def _render_image(atmosphere, sun, altitude, dirs, mask, config, method, sun_disk, limb_darkening, pixel_rad, units):
+    atmosphere = checked(atmosphere)
+    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
+    table, multiple = precompute_tables(atmosphere, config)
+    return image_radiance(atmosphere, table, multiple, sun, altitude, dirs, mask, config, method=method, sun_disk=sun_disk,
+                          limb_darkening=limb_darkening, pixel_rad=pixel_rad, units=units)
+
+
+def image_radiance(atmosphere, table, multiple, sun, altitude, dirs, mask, config, *, method, sun_disk, limb_darkening,
+                   pixel_rad, units):
+    """An image's radiance ``[rows, cols, L]`` from a configuration's tables (pure; the body of
+    :func:`render_image` and of each sky of :func:`skyjax.render_batch`).
+
+    ``method="pixel"`` traces every direction of ``dirs``, ``"map"`` interpolates the sky map of
+    ``config``; the sun's disk (when ``sun_disk`` and ``config`` has the effect) is at least
+    ``0.75 pixel_rad`` in radius; 0 outside ``mask``.
+    """
+    dtype = atmosphere.bottom_radius_m.dtype
+    dirs = dirs.astype(dtype)
+    if method == "pixel":
+        rad = radiance_for_views(atmosphere, table, sun, dirs, altitude, config, multiple)
+    else:
+        elevation, azimuth, views = map_directions(config, dtype)
+        sky = SkyMap(radiance=radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple),
+                     elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun)
+        rad = sample_sky_map(sky, dirs)
+    if sun_disk and config.has("sun_disk"):
+        transmitted = sun_transmittance_pure(atmosphere, sun, altitude, config)
+        rad = rad + sun_disk_radiance_with_transmittance(atmosphere, sun, dirs, transmitted, 0.75 * pixel_rad,
+                                                         limb_darkening=limb_darkening and config.has("limb_darkening"))
+    return jnp.where(mask[..., None], to_units(rad, atmosphere, units), 0.0)
