@@ -57,6 +57,13 @@ class SkyConfig:
             zenith cosines, view-sun cosines) of the single-scattering table the second order reads,
             and of every order's tables when ``orders > 2``.
         second_order_shells: shells of the rays that fill those tables.
+        phase_normalization: divide each scatterer's phase function over the ``n_omega``
+            directions by its quadrature sum ``sum_j w_j P(omega_j . v)`` at every point, so that
+            every gathered scattering conserves energy whatever ``n_omega``. Without it a few
+            directions can catch the aerosol's forward peak (Henyey-Greenstein g = 0.8: up to 3
+            times the true integral at 15 directions) and the exact orders gain energy order after
+            order in aerosol-dominated skies (README, "Planning"); with it the phase's shape is still
+            sampled by the ``n_omega`` directions.
         second_order_species: ``"rayleigh_mie"`` (both scatter at every event after the first)
             or ``"rayleigh"`` (only molecules, as in the paper's second order).
         second_order_ray_batch: view rays per chunk of second-order lookups (bounds memory).
@@ -98,6 +105,7 @@ class SkyConfig:
     second_order_table_shape: tuple[int, int, int, int] = (16, 32, 16, 8)
     second_order_shells: int = 20
     second_order_species: str = "rayleigh_mie"
+    phase_normalization: bool = False
     second_order_ray_batch: int = 16
     multiple_scattering: str = "none"
     multiple_scattering_shape: tuple[int, int] = (16, 16)
@@ -143,6 +151,8 @@ class SkyConfig:
             raise ValueError(f"SkyConfig.second_order_table_shape must be 4 integers >= 2 with an even second one >= 4, got {shape!r}")
         positive_int("second_order_shells", self.second_order_shells, 2)
         positive_int("second_order_ray_batch", self.second_order_ray_batch, 1)
+        if not isinstance(self.phase_normalization, bool):
+            raise ValueError(f"SkyConfig.phase_normalization must be True or False, got {self.phase_normalization!r}")
         if self.second_order_species not in ("rayleigh_mie", "rayleigh"):
             raise ValueError(f"SkyConfig.second_order_species must be 'rayleigh_mie' or 'rayleigh', got {self.second_order_species!r}")
         if self.multiple_scattering not in MULTIPLE_SCATTERING:

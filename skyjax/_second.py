@@ -252,4 +252,9 @@ def scattering_source(incoming, atmosphere, altitude_m, mu_v, mu_s, nu, config: 
     phases = species_phases(atmosphere, cos_out, config.scatterers)
     if config.second_order_species == "rayleigh":
         phases = phases * jnp.asarray([1.0 if s == "rayleigh" else 0.0 for s in config.scatterers], dtype)
+    if config.phase_normalization:
+        # The discrete phase integral of each scatterer at each point (> 0, or 0 for a species
+        # masked above, which stays 0).
+        norm = jnp.einsum("...ns,n->...s", phases, weights)
+        phases = phases / jnp.where(norm > 0.0, norm, 1.0)[..., None, :]
     return jnp.einsum("...nl,...ns,n->...ls", arriving, phases, weights)

@@ -81,3 +81,35 @@ def test_direction_sets_integrate_the_sphere():
         assert np.sum(w * x**2) == pytest.approx(4 * np.pi / 3, rel=tol)
         assert np.sum(w * z**4) == pytest.approx(4 * np.pi / 5, rel=tol)
         assert np.sum(w * x**2 * y**2) == pytest.approx(4 * np.pi / 15, rel=tol)
+
+
+def test_normalized_phase_conserves_energy_under_uniform_radiance():
+    # Under a uniform radiance I = 1 from every direction, the scattered source of each species is
+    # the phase function's integral, exactly 1 (phase functions are normalized over the sphere).
+    # With 15 Fibonacci directions the plain sum misses the aerosol's forward peak (g = 0.8) or
+    # catches it, by tens of per cent; normalized, it is 1 at every point.
+    from skyjax._second import scattering_source
+
+    atm = skyjax.Atmosphere.earth(mie_g=0.8)
+    rng = np.random.default_rng(3)
+    mu_v, mu_s = rng.uniform(-1, 1, 200), rng.uniform(-1, 1, 200)
+    # nu from an azimuth between the view and the sun: consistent with mu_v and mu_s.
+    nu = mu_v * mu_s + np.sqrt((1 - mu_v**2) * (1 - mu_s**2)) * np.cos(rng.uniform(0, np.pi, 200))
+    h = np.full(200, 1000.0)
+
+    def uniform(h, mu, mu_s, nu):
+        return jnp.ones(jnp.broadcast_shapes(h.shape, mu.shape, mu_s.shape, nu.shape) + (atm.wavelengths_nm.shape[0],))
+
+    for normalized in (False, True):
+        config = skyjax.SkyConfig(orders=2, n_omega=15, phase_normalization=normalized)
+        q = np.asarray(scattering_source(uniform, atm, *(jnp.asarray(v) for v in (h, mu_v, mu_s, nu)), config))  # [200, L, 2]
+        if normalized:
+            np.testing.assert_allclose(q, 1.0, rtol=1e-5)
+        else:
+            assert np.abs(q[..., 1] - 1).max() > 0.3  # the aerosol's plain 15-direction sum
+            np.testing.assert_allclose(q[..., 0], 1.0, rtol=0.1)  # Rayleigh's smooth phase: within 10 %
+
+
+def test_phase_normalization_option_is_checked():
+    with pytest.raises(ValueError, match="phase_normalization must be True or False"):
+        skyjax.SkyConfig(phase_normalization="yes")
