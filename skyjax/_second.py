@@ -226,9 +226,12 @@ def scattering_source(incoming, atmosphere, altitude_m, mu_v, mu_s, nu, config: 
     dirs = jnp.asarray(dirs, dtype)
     weights = jnp.asarray(weights, dtype)
     # Local frame at the point: the sun in the x-z plane, the view direction from mu_v and nu.
+    # vx is clipped to the view's horizontal extent, so that (vx, vy, mu_v) stays a unit vector
+    # when rounding puts nu out of reach of mu_v and mu_s (a sun near the zenith: sin_s -> 0).
     sin_s = safe_sqrt((1.0 - mu_s) * (1.0 + mu_s))
-    vx = jnp.clip(safe_divide(nu - mu_v * mu_s, sin_s), -1.0, 1.0)
-    vy = safe_sqrt(1.0 - mu_v * mu_v - vx * vx)
+    sin_v = safe_sqrt((1.0 - mu_v) * (1.0 + mu_v))
+    vx = jnp.clip(safe_divide(nu - mu_v * mu_s, sin_s), -sin_v, sin_v)
+    vy = safe_sqrt(sin_v * sin_v - vx * vx)
     if config.direction_set == "gauss":
         # The product rule is laid in a frame whose pole is the view direction, so its Gauss nodes
         # in the polar cosine integrate the phase function's forward peak (a function of that
@@ -249,7 +252,7 @@ def scattering_source(incoming, atmosphere, altitude_m, mu_v, mu_s, nu, config: 
         nu_j = dx * sin_s[..., None] + dz * mu_s[..., None]  # omega_j . sun   [..., n]
         cos_out = dx * vx[..., None] + dy * vy[..., None] + dz * mu_v[..., None]
     arriving = incoming(altitude_m[..., None], mu_j, mu_s[..., None], jnp.clip(nu_j, -1.0, 1.0))  # [..., n, L]
-    phases = species_phases(atmosphere, cos_out, config.scatterers)
+    phases = species_phases(atmosphere, jnp.clip(cos_out, -1.0, 1.0), config.scatterers)
     if config.second_order_species == "rayleigh":
         phases = phases * jnp.asarray([1.0 if s == "rayleigh" else 0.0 for s in config.scatterers], dtype)
     if config.phase_normalization:

@@ -173,3 +173,19 @@ def test_from_space_the_limb_is_bright_and_empty_space_dark():
     limb, nadir, space = L
     assert np.all(space == 0.0)
     assert np.all(limb > 3 * nadir) and np.all(nadir > 0)
+
+
+def test_exact_orders_with_the_sun_near_the_zenith_are_finite():
+    # A sun within a fraction of a degree of the zenith leaves sin(sun zenith) ~ 1e-4 in float32:
+    # the local frame of the gathered directions must stay a unit vector there (it did not, and
+    # the aerosol's phase function of a cosine > 1 was NaN).
+    views = skyjax.SkyConfig(map_shape=(16, 32))
+    from skyjax._sky import map_directions
+
+    dirs = map_directions(views, jnp.float32)[2]
+    config = SECOND.replace(orders=3, n_omega=6, shell_count=12)
+    for aerosol in (0.0, 1.0):
+        atm = skyjax.Atmosphere.earth(aerosol_density=aerosol, ground_albedo=0.3)
+        for elevation in (89.99, 90.0):
+            L = skyjax.radiance(atm, skyjax.sun_direction(180.0, elevation), dirs, config)
+            assert _finite_nonnegative(L), (aerosol, elevation)
