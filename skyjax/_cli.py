@@ -145,7 +145,71 @@ def build_parser() -> argparse.ArgumentParser:
     batch.add_argument("--contact-sheet", action="store_true", help="also write contact_sheet.png (common exposure)")
     batch.add_argument("--output", "-o", default="skies", help="output folder (created; a rerun resumes)")
     _add_fit_parser(sub)
+    _add_plan_parser(sub)
     return parser
+
+
+PLAN_HELP = """Pick the cheapest configuration whose measured error meets an accuracy target over a scene.
+
+The error is the relative sky radiance error against the float64 reference configuration (median,
+95th percentile or maximum over the sky above the horizon), from the measured error model of
+skyjax.plan (README, "Planning"). Prints every candidate with its predicted error and measured
+times (512 views, 2-core CPU), the choice marked."""
+
+
+def _pair(name, low, high):
+    """``VALUE`` or ``LOW:HIGH``, both in [low, high]."""
+    single = _range_type(name, low, high)
+
+    def parse(text):
+        parts = text.split(":")
+        if len(parts) not in (1, 2):
+            raise argparse.ArgumentTypeError(f"{name} must be VALUE or LOW:HIGH in [{low}, {high}], got {text!r}")
+        values = tuple(single(v) for v in parts)
+        if values[0] > values[-1]:
+            raise argparse.ArgumentTypeError(f"{name} LOW:HIGH needs LOW <= HIGH, got {text!r}")
+        return (values[0], values[-1])
+
+    return parse
+
+
+def _add_plan_parser(sub):
+    p = sub.add_parser("plan", help="the cheapest configuration that meets an accuracy target", description=PLAN_HELP,
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--target", type=_range_type("--target", 0.0, 1.0, low_open=True), default=0.01,
+                   help="relative radiance error to meet, in (0, 1]")
+    p.add_argument("--metric", choices=("median", "p95", "max"), default="p95",
+                   help="statistic of the error over the sky that must meet --target")
+    p.add_argument("--sun-elevation", type=_pair("--sun-elevation", -90.0, 90.0), default="0:90",
+                   help="sun elevations [deg]: VALUE or LOW:HIGH")
+    p.add_argument("--aerosol-density", type=_pair("--aerosol-density", 0.0, 1000.0), default="0:1",
+                   help="aerosol density multipliers (1 = default Earth aerosol): VALUE or LOW:HIGH")
+    p.add_argument("--altitude", type=_range_type("--altitude", 0.0, 1.0e8), default=10.0,
+                   help="viewer altitude above the ground [m]")
+    p.add_argument("--wavelengths", type=_wavelengths, default="rgb",
+                   help="'rgb' (680, 550, 440 nm), 'spectral:N' (N samples in 380-780 nm) or a comma list [nm]")
+    p.add_argument("--ground-albedo", type=_range_type("--ground-albedo", 0.0, 1.0), default=0.3,
+                   help="largest ground albedo")
+    p.add_argument("--calls", type=_range_type("--calls", 1, 10**12, int), default=None,
+                   help="rank by compile + CALLS x steady time (default: steady time only)")
+
+
+def _plan(args) -> int:
+    import skyjax
+
+    try:
+        scene = skyjax.Scene(sun_elevation_deg_range=args.sun_elevation, aerosol_density_range=args.aerosol_density,
+                             viewer_altitude_m=args.altitude, wavelengths_nm=args.wavelengths,
+                             ground_albedo_max=args.ground_albedo)
+        p = skyjax.plan(min(args.target, 0.999), scene, metric=args.metric, calls=args.calls)
+    except ValueError as e:
+        print(f"skyjax plan: {e}", file=sys.stderr)
+        return 1
+    print(skyjax.describe_plan(p))
+    changes = {k: v for k, v in p.config.to_dict().items() if v != skyjax.SkyConfig().to_dict()[k]}
+    args_text = ", ".join(f"{k}={tuple(v) if isinstance(v, list) else v!r}" for k, v in changes.items())
+    print(f"config: skyjax.SkyConfig({args_text})" + ("  # float64: enable jax_enable_x64" if p.dtype == "float64" else ""))
+    return 0
 
 
 def _sky_config(args, projection_low_deg) -> "skyjax.SkyConfig":
@@ -523,6 +587,8 @@ def main(argv=None) -> int:
         return _batch(args)
     if args.command == "fit":
         return _fit(args)
+    if args.command == "plan":
+        return _plan(args)
     return 2
 
 
