@@ -22,7 +22,7 @@ _SPECIES_EFFECT = (("rayleigh", "rayleigh"), ("aerosol", "mie"), ("ozone", "ozon
 PRESETS = {
     "draft": dict(shell_count=10, shell_placement="uniform"),
     "fast": dict(shell_count=10, multiple_scattering="isotropic"),
-    "high": dict(orders=5, n_omega=15),
+    "high": dict(orders=5, n_omega=15, phase_normalization=True),
     "reference": dict(orders=6, n_omega=64, shell_count=100, transmittance_shape=(128, 256), transmittance_steps=128),
 }
 
@@ -234,8 +234,14 @@ class SkyConfig:
           scattering missing: a quick look only).
         - ``"fast"``: the isotropic multiple-scattering table, 10 shells: 60 ms; 0.8 / 3.4 / 4.7 %,
           CIELAB ΔE 0.3 / 0.9 / 1.4.
-        - ``"high"``: five exact orders, 15 directions: 3.8 s; 0.27 / 0.51 / 2.0 % (up to 12-110 %
-          in views at the horizon toward a low sun).
+        - ``"high"``: five exact orders, 15 directions, normalized phase sums
+          (``phase_normalization``): about 4 s; over the planner's grid of scenes
+          (``skyjax.plan``, README "Planning"; worst wavelength 380-800 nm, viewer at 10 m or
+          10 km) median errors at most
+          1.7 % (clear day, sun >= 10°), 1.6 % (sun 0-10°), 2.7 % (aerosol up to 8x), 3.2 %
+          (twilight), 95th percentiles 4.3 / 5.2 / 33 / 16 %. Without the normalization the same
+          orders reach 95th percentiles of 280 % in aerosol-dominated skies (the energy gained at
+          each gathered scattering compounds over the orders).
         - ``"reference"``: six exact orders, 64 directions, 100 shells, fine transmittance table
           (use it in float64): within 0.04 % (median) and 0.54 % (max) of DISORT, 0.3 % / 2.9 %
           of a spherical Monte Carlo (not timed: the slowest).

@@ -115,7 +115,7 @@ def test_quality_presets():
     # here: they build valid configurations, take overrides, and unknown names are refused.
     fast = skyjax.SkyConfig.preset("fast")
     assert fast.multiple_scattering == "isotropic" and fast.shell_count == 10
-    assert skyjax.SkyConfig.preset("high").orders == 5
+    assert skyjax.SkyConfig.preset("high").orders == 5 and skyjax.SkyConfig.preset("high").phase_normalization
     assert skyjax.SkyConfig.preset("reference", map_shape=(8, 16)).map_shape == (8, 16)
     assert skyjax.SkyConfig.preset("draft").orders == 1
     with pytest.raises(ValueError, match="draft"):
