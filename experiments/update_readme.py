@@ -1,4 +1,5 @@
-"""Rewrite the README's speed tables from experiments/results/*.json (run after the benchmarks)."""
+"""Rewrite the README's speed, planner and resolution tables from experiments/results/*.json and the
+planner's model (run after the benchmarks)."""
 
 from __future__ import annotations
 
@@ -79,6 +80,83 @@ def orders_table():
     return "\n".join(out) + "\n"
 
 
+def _pct(x):
+    return f"{100 * x:.2g} %" if x < 0.995 else f"{100 * x:.0f} %"
+
+
+PLAN_SCENES = [
+    ("clear day (sun 10-90°, aerosol 0-1)", dict(sun_elevation_deg_range=(10.0, 90.0), aerosol_density_range=(0.0, 1.0))),
+    ("low sun (0-10°, aerosol 0-1)", dict(sun_elevation_deg_range=(0.0, 10.0), aerosol_density_range=(0.0, 1.0))),
+    ("hazy (sun 10-90°, aerosol 1-8)", dict(sun_elevation_deg_range=(10.0, 90.0), aerosol_density_range=(1.0, 8.0))),
+    ("twilight (sun -4-0°, aerosol 0-1)", dict(sun_elevation_deg_range=(-4.0, 0.0), aerosol_density_range=(0.0, 1.0))),
+]
+
+
+def planner_section():
+    import skyjax
+
+    scenes = [(label, skyjax.Scene(**kw)) for label, kw in PLAN_SCENES]
+    out = ["| candidate | steady, 1 / 3 / 8 wavelengths [ms] | compile [s] | "
+           + " | ".join(f"p95 (max): {label}" for label, _ in scenes) + " |",
+           "|---|---|---|" + "---|" * len(scenes)]
+    for name in skyjax.planner_candidates():
+        times = [skyjax.predicted_time(name, n) for n in (1, 3, 8)]
+        errors = [f"{_pct(skyjax.predicted_error(name, sc, 'p95'))} ({_pct(skyjax.predicted_error(name, sc, 'max'))})"
+                  for _, sc in scenes]
+        out.append(f"| {name} | " + " / ".join(f"{1e3 * t[0]:.0f}" for t in times) + f" | {times[1][1]:.1f} | " + " | ".join(errors) + " |")
+    out += ["", "| scene (RGB, viewer at 10 m) | " + " | ".join(f"p95 <= {_pct(t)}" for t in (0.1, 0.05, 0.02, 0.01)) + " |",
+            "|---|" + "---|" * 4]
+    for label, sc in scenes:
+        cells = []
+        for t in (0.1, 0.05, 0.02, 0.01):
+            try:
+                p = skyjax.plan(t, sc)
+                cells.append(f"{p.name} ({1e3 * p.steady_s:.0f} ms)")
+            except ValueError:
+                cells.append("none measured")
+        out.append(f"| {label} | " + " | ".join(cells) + " |")
+    h = _load("planner_heldout.json")
+    r = h["measured_over_predicted"]
+    out.append(f"\nHeld-out scenes (5 scenes off the grid, {len(skyjax.planner_candidates())} candidates, 3 metrics): "
+               f"{h['underpredicted']} of {h['total']} predictions fall below the measured error; measured / predicted "
+               f"median {r['median']:.2f}, max {r['max']:.2f}.")
+    return "\n".join(out) + "\n"
+
+
+def resolution_section():
+    b = _load("resolution_study.json")
+    ms = lambda t: f"{1e3 * t['steady_median_s']:.0f}"  # noqa: E731
+    out = ["| map for a 128 x 256 image | steady [ms] | median | 95th pct. | max |", "|---|---|---|---|---|"]
+    for r in b["map_resolution"]:
+        if r["map_shape"] == "pixel":
+            out.append(f"| none (every pixel's ray) | {ms(r['timing'])} | — | — | — |")
+        else:
+            e = r["error"]
+            out.append(f"| {r['map_shape'][0]} x {r['map_shape'][1]} | {ms(r['timing'])} | {e['median']:.2g} | {e['p95']:.2g} | {e['max']:.2g} |")
+    out += ["", "| table (isotropic configuration, 512 views) | steady [ms] | median vs finest | max |", "|---|---|---|---|"]
+    for name, rows in b["tables"].items():
+        for r in rows:
+            c = r["changes"]
+            label = (f"transmittance {c['transmittance_shape'][0]} x {c['transmittance_shape'][1]}, {c['transmittance_steps']} steps"
+                     if name == "transmittance" else
+                     f"multiple scattering {c['multiple_scattering_shape'][0]} x {c['multiple_scattering_shape'][1]}, "
+                     f"{c['multiple_scattering_directions']} directions, {c['multiple_scattering_shells']} shells")
+            e = r["error_vs_finest"]
+            out.append(f"| {label} | {ms(r['timing'])} | {e['median']:.2g} | {e['max']:.2g} |")
+    out += ["", "| wavelengths (isotropic, 512 views) | steady [ms] | ΔE76 median / max vs 81 wavelengths | luminance max |",
+            "|---|---|---|---|"]
+    for r in b["wavelength_count"]:
+        out.append(f"| {r['wavelengths']} | {ms(r['timing'])} | {r['delta_e76']['median']:.2f} / {r['delta_e76']['max']:.2f} | "
+                   f"{_pct(r['luminance']['max'])} |")
+    out += ["", "| dtype (512 views) | float32 [ms] | float64 [ms] | float32 vs float64, max |", "|---|---|---|---|"]
+    for r in b["dtype"]:
+        out.append(f"| {r['config']} | {ms(r['float32'])} | {ms(r['float64'])} | {r['float32_vs_float64']['max']:.1e} |")
+    out += ["", "| tables once (32 x 60 map) | `sky_map` [ms] | `sky_map_from_tables` [ms] | `sky_tables` [ms] |", "|---|---|---|---|"]
+    for r in b["tables_once"]:
+        out.append(f"| {r['config']} | {ms(r['one_call'])} | {ms(r['from_tables'])} | {ms(r['tables'])} |")
+    return "\n".join(out) + "\n"
+
+
 def replace_between(text, start, end, new):
     i = text.index(start) + len(start)
     j = text.index(end, i)
@@ -92,6 +170,10 @@ def main():
     text = replace_between(text, "<!-- bench_jit -->\n", "<!-- /bench_jit -->", jit_section())
     if "<!-- bench_orders -->" in text:
         text = replace_between(text, "<!-- bench_orders -->\n", "<!-- /bench_orders -->", orders_table())
+    if "<!-- planner -->" in text:
+        text = replace_between(text, "<!-- planner -->\n", "<!-- /planner -->", planner_section())
+    if "<!-- resolution -->" in text:
+        text = replace_between(text, "<!-- resolution -->\n", "<!-- /resolution -->", resolution_section())
     with open(README + ".tmp", "w") as f:
         f.write(text)
     os.replace(README + ".tmp", README)
