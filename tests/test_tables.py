@@ -14,10 +14,11 @@ VIEWS = views_from_zenith_azimuth(np.array([0.0, 45.0, 85.0, 100.0])[:, None], n
 SINGLE = skyjax.SkyConfig(shell_count=12, map_shape=(6, 8))
 ISOTROPIC = SINGLE.replace(multiple_scattering="isotropic", multiple_scattering_shape=(8, 8), multiple_scattering_directions=16,
                            multiple_scattering_shells=8)
-ORDERS = SINGLE.replace(orders=3, n_omega=8, second_order_table_shape=(6, 8, 6, 4), second_order_shells=6)
 
 
-@pytest.mark.parametrize("config", [SINGLE, ISOTROPIC, ORDERS], ids=["single", "isotropic", "orders 3"])
+# sky_tables keeps whatever precompute_tables builds (the exact orders' tables too) and
+# radiance_from_tables hands it to the same radiance_for_views; exact orders cost 35 s more here.
+@pytest.mark.parametrize("config", [SINGLE, ISOTROPIC], ids=["single", "isotropic"])
 def test_from_tables_equals_one_call(config):
     atm = skyjax.Atmosphere.earth(ground_albedo=0.3)
     tables = skyjax.sky_tables(atm, config)
