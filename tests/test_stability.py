@@ -1,5 +1,6 @@
 """Hard cases stay finite, non-negative and differentiable; images have no seams."""
 
+import os
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -113,7 +114,8 @@ ISOTROPIC = SMALL.replace(multiple_scattering="isotropic", multiple_scattering_s
 FOURTH = SECOND.replace(orders=4)
 
 
-@pytest.mark.parametrize("config", [SECOND, FOURTH, ISOTROPIC], ids=["second order", "four orders", "isotropic"])
+# Four orders (72 s, mostly compiling their gradient) run with SKYJAX_SLOW_TESTS=1.
+@pytest.mark.parametrize("config", [SECOND, ISOTROPIC] + ([FOURTH] if os.environ.get("SKYJAX_SLOW_TESTS") else []))
 def test_higher_orders_at_twilight_and_from_space(config):
     atm = skyjax.Atmosphere.earth()
 
