@@ -2,7 +2,17 @@
 
 Rayleigh and aerosol (Mie) scattering in a spherical exponential atmosphere, computed with
 sampling shells and tabulated maps (Sato-style shell accumulation) as jit-compiled pure
-functions.
+functions. The scattering method is an object in the configuration:
+``SkyConfig(scattering=SingleScattering() | IsotropicMultiple() | ExactOrders(orders=N))``.
+
+Modules, from the bottom up (each imports only modules below it):
+``_safe``, ``_checks`` (validation rules), ``_phase``, ``_colour``, ``_ozone``, ``_limb``,
+``_solar``, ``_quadrature`` (direction sets) -> ``_atmosphere`` (parameters, density profiles),
+``_geometry`` (directions, map grid) -> ``_rays`` (shells, sample points, columns) ->
+``_transmittance`` (table) -> ``_integrator`` (sunlit segment integrals) -> ``_direction_table``,
+``_inscatter`` (the n_omega sum) -> ``_isotropic``, ``_order_tables`` (tables) -> ``_methods``
+-> ``_gather`` (shell accumulation), ``_config`` -> ``_sky`` (entry points) -> ``_image``,
+``_aerial`` -> ``_batch``, ``_fit``, ``_scene`` -> ``_plan`` -> ``_camera``, ``_io``, ``_cli``.
 
 Conventions: lengths in metres, coefficients in 1/m, wavelengths in nm, angles in radians
 (degrees only in helpers named ``*_deg`` and at the command line). Frame at the viewer: ENU
@@ -33,7 +43,7 @@ from ._colour import (
     spectrum_to_xyz_matrix as spectrum_to_xyz_matrix,
     xyz_from_spectrum as xyz_from_spectrum,
 )
-from ._config import EFFECTS as EFFECTS, SkyConfig as SkyConfig
+from ._config import EFFECTS as EFFECTS, PRESETS as PRESETS, SkyConfig as SkyConfig
 from ._fit import (
     FIT_PARAMETERS as FIT_PARAMETERS,
     FitError as FitError,
@@ -46,6 +56,12 @@ from ._geometry import (
     azimuth_elevation as azimuth_elevation,
     direction as direction,
     sun_direction as sun_direction,
+)
+from ._methods import (
+    ExactOrders as ExactOrders,
+    IsotropicMultiple as IsotropicMultiple,
+    ScatteringMethod as ScatteringMethod,
+    SingleScattering as SingleScattering,
 )
 from ._ozone import (
     DOBSON_UNIT_PER_M2 as DOBSON_UNIT_PER_M2,
@@ -70,7 +86,7 @@ from ._plan import (
     predicted_time as predicted_time,
 )
 from ._scene import Scene as Scene, choose_config as choose_config, explain_choice as explain_choice
-from ._single import ScatteringMaps as ScatteringMaps
+from ._gather import ScatteringMaps as ScatteringMaps
 from ._solar import solar_position as solar_position
 from ._sky import (
     SkyMap as SkyMap,

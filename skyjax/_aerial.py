@@ -6,14 +6,14 @@ radiance ``L_0`` arrives as
     L = T(d) L_0 + S(d),   T(d) = exp(-tau(0, d)),
     S(d) = integral_0^d sum_s beta_s rho_s(t) [P_s(nu) T_sun(t) V(t) + psi(t)] T(t) dt,
 
-with the same quantities as the sky (:mod:`skyjax._single`): ``T_sun V`` the sunlight reaching
+with the same quantities as the sky (:mod:`skyjax._gather`): ``T_sun V`` the sunlight reaching
 ``t`` (transmittance table, planet's shadow), ``T(t)`` the transmittance back to the camera,
-``P_s`` the phase functions, and ``psi`` the isotropic multiple-scattering radiance (only when
-``config.multiple_scattering == "isotropic"``). ``S(d)`` is the sky's single (plus isotropic
+``P_s`` the phase functions, and ``psi`` the isotropic multiple-scattering radiance (only with
+``IsotropicMultiple()``). ``S(d)`` is the sky's single (plus isotropic
 multiple) scattering truncated at ``d``; at the end of the ray it is the sky radiance of
 :func:`skyjax.radiance` without the ground's reflection (the scene supplies its own surface).
 
-Quadrature: the sample points are the ray's shell crossings (:func:`~skyjax._geometry.ray_samples`)
+Quadrature: the sample points are the ray's shell crossings (:func:`~skyjax._rays.segment_samples`)
 before ``d`` plus ``samples + 1`` points spread uniformly over ``[entry, d]``; the segments are
 integrated with the sky's log-linear rule. At ``d`` beyond the end of the ray, the samples are
 a superset of the sky's, so the limit is the sky radiance to within the sky's quadrature error;
@@ -25,15 +25,14 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from ._atmosphere import Atmosphere, checked, extinction_per_species, scattering_per_species
+from ._atmosphere import Atmosphere
+from ._checks import checked_distances, checked_views
 from ._config import SkyConfig
-from ._geometry import RaySamples, ray_samples
-from ._phase import species_phases
-from ._safe import loglinear_segment_integral, safe_sqrt
-from ._single import illumination, view_ray_columns
-from ._sky import _check_inputs, checked_view_directions, concrete, precompute_tables, to_units
+from ._gather import single_scattering_segments
+from ._integrator import integrate_samples, sun_zenith_cosines
+from ._rays import segment_samples
+from ._sky import check_inputs, sky_tables_pure, to_units
 
 
 class AerialPerspective(eqx.Module):
@@ -51,92 +50,30 @@ class AerialPerspective(eqx.Module):
     units: str = eqx.field(static=True, default="relative")
 
 
-def altitude_along_ray(atmosphere, viewer_altitude_m, mu, distance_m):
-    """Altitude [m] at distance ``t`` along a ray of zenith cosine ``mu``, clipped to [0, top].
-
-    ``r(t)^2 = r0^2 + t (2 r0 mu + t)``, so ``h(t) = h0 + t (2 r0 mu + t) / (r(t) + r0)`` (no
-    difference of large radii). ``r(t) >= r0 sqrt(1 - mu^2) > 0`` keeps the square root regular.
-    """
-    r0 = atmosphere.bottom_radius_m + viewer_altitude_m
-    rise = distance_m * (2.0 * r0 * mu + distance_m)
-    r_t = safe_sqrt(r0 * r0 + rise)
-    return jnp.clip(viewer_altitude_m + rise / (r_t + r0), 0.0, atmosphere.top_altitude_m)
-
-
-def segment_samples(atmosphere, viewer_altitude_m, mu, distance_m, config: SkyConfig, samples: int) -> RaySamples:
-    """Sample points of the rays ``[...]`` between the camera and distance ``distance_m [...]``.
-
-    The shell crossings of :func:`~skyjax._geometry.ray_samples` that lie before the end point,
-    merged with ``samples + 1`` uniformly spaced points from the ray's entry into the atmosphere
-    to the end point (``distance_m`` clipped to the ray's entry and end). ``[..., 2 n + 5 + samples]``.
-    """
-    shells = ray_samples(atmosphere, viewer_altitude_m, mu, config)
-    t_shell, h_shell = shells.distance_m, shells.altitude_m
-    t_start, t_end = t_shell[..., :1], t_shell[..., -1:]
-    t_stop = jnp.clip(distance_m[..., None], t_start, t_end)
-    h_stop = altitude_along_ray(atmosphere, viewer_altitude_m[..., None], mu[..., None], t_stop)
-    before = t_shell <= t_stop
-    t_shell = jnp.where(before, t_shell, t_stop)
-    h_shell = jnp.where(before, h_shell, h_stop)
-    u = jnp.linspace(0.0, 1.0, samples + 1, dtype=t_shell.dtype)
-    t_uniform = t_start + (t_stop - t_start) * u
-    h_uniform = altitude_along_ray(atmosphere, viewer_altitude_m[..., None], mu[..., None], t_uniform)
-    t = jnp.concatenate([t_shell, t_uniform], axis=-1)
-    h = jnp.concatenate([h_shell, h_uniform], axis=-1)
-    order = jnp.argsort(t, axis=-1)
-    return RaySamples(
-        distance_m=jnp.take_along_axis(t, order, axis=-1),
-        altitude_m=jnp.take_along_axis(h, order, axis=-1),
-        hits_ground=shells.hits_ground & (distance_m >= t_end[..., 0]),
-    )
-
-
-def aerial_perspective_pure(atmosphere, table, multiple, sun, views, distances, altitude, config: SkyConfig, samples: int):
+def aerial_perspective_pure(atmosphere, tables, sun, views, distances, altitude, config: SkyConfig, samples: int):
     """Transmittance and relative in-scattered radiance ``[..., L]`` for rays ``views [..., 3]``
     ending at ``distances [...]`` (pure; tables given; see :func:`aerial_perspective`)."""
-    R = atmosphere.bottom_radius_m
     mu = views[..., 2]
     nu = jnp.clip(jnp.sum(views * sun, axis=-1), -1.0, 1.0)
     h0 = jnp.broadcast_to(altitude, mu.shape)
-    rays = segment_samples(atmosphere, h0, mu, distances, config, samples)
-    t, h = rays.distance_m, rays.altitude_m
-
-    log_rho, _, column = view_ray_columns(atmosphere, rays, config.species)
-    tau_view = column @ extinction_per_species(atmosphere, config.species)  # [..., S, L]
-    mu_s = jnp.clip(((R + h0[..., None]) * sun[2] + t * nu[..., None]) / (R + h), -1.0, 1.0)
-    tau_sun, visible = illumination(atmosphere, table, h, mu_s, config.has("shadow"))
-
-    dt = jnp.diff(t, axis=-1)[..., None, None]
-    g_view = log_rho[..., None, :] - tau_view[..., :, None]  # [..., S, L, n]
-    g_sun = g_view - tau_sun[..., :, None]
-    mean_visible = 0.5 * (visible[..., :-1] + visible[..., 1:])[..., None, None]
-    sun_segments = loglinear_segment_integral(g_sun[..., :-1, :, :], g_sun[..., 1:, :, :], dt) * mean_visible
-
-    phases = species_phases(atmosphere, nu, config.scatterers)  # [..., n]
-    beta = scattering_per_species(atmosphere, config.scatterers).T  # [L, n]
-    inscattered = jnp.sum(sun_segments * (beta * phases[..., None, :])[..., None, :, :], axis=(-3, -1))
-    if multiple is not None:
-        from ._multiple import lookup_multiple_scattering
-
-        view_segments = loglinear_segment_integral(g_view[..., :-1, :, :], g_view[..., 1:, :, :], dt)
-        psi = lookup_multiple_scattering(multiple, atmosphere, h, mu_s)  # [..., S, L]
-        mean_psi = 0.5 * (psi[..., :-1, :] + psi[..., 1:, :])
-        inscattered = inscattered + jnp.sum(mean_psi * jnp.sum(view_segments * beta, axis=-1), axis=-2)
-    return jnp.exp(-tau_view[..., -1, :]), inscattered
+    samples = segment_samples(atmosphere, h0, mu, distances, config.shells, samples)
+    mu_s = sun_zenith_cosines(atmosphere, samples, h0, jnp.broadcast_to(sun[2], mu.shape), nu)
+    rays = integrate_samples(atmosphere, tables.transmittance, samples, mu_s, config.species, config.has("shadow"))
+    _, scattering = single_scattering_segments(atmosphere, rays, nu, config.scatterers)
+    higher = config.scattering.aerial_segments(atmosphere, tables.method, rays, config)
+    if higher is not None:
+        scattering = scattering + higher
+    return jnp.exp(-rays.tau_view[..., -1, :]), jnp.sum(scattering, axis=-2)
 
 
 @eqx.filter_jit
 def _aerial_perspective(atmosphere, sun, views, distances, altitude, config, units, samples):
-    atmosphere = checked(atmosphere)
-    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
-    distances = eqx.error_if(distances, jnp.any((distances < 0) | jnp.isnan(distances)),
-                             "distances_m must be >= 0 [m] (inf: to the end of the ray)")
-    table, multiple = precompute_tables(atmosphere, config)
+    tables = sky_tables_pure(atmosphere, config)
     views = views / jnp.linalg.norm(views, axis=-1, keepdims=True)
 
     def one(args):
         view, distance = args
-        return aerial_perspective_pure(atmosphere, table, multiple, sun, view, distance, altitude, config, samples)
+        return aerial_perspective_pure(atmosphere, tables, sun, view, distance, altitude, config, samples)
 
     batch = config.ray_batch_size
     if batch is None or views.shape[0] <= batch:
@@ -149,24 +86,19 @@ def _aerial_perspective(atmosphere, sun, views, distances, altitude, config, uni
 def _check_rays(config, view_directions, distances_m, dtype, samples):
     if not config.has("aerial_perspective"):
         raise ValueError("config.effects lacks 'aerial_perspective'; add it to compute the aerial perspective")
-    if config.orders != 1:
-        raise NotImplementedError(
-            f"aerial_perspective computes single scattering (plus the isotropic multiple-scattering term); "
-            f"config.orders must be 1, got {config.orders}"
-        )
+    refusal = config.scattering.supports_aerial_perspective()
+    if refusal is not None:
+        raise NotImplementedError(refusal)
     if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
         raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
-    views = checked_view_directions(view_directions, dtype)
-    distances = jnp.asarray(distances_m, dtype=dtype)
+    views = checked_views(view_directions, dtype)
+    distances = checked_distances(distances_m, dtype)
     try:
         shape = jnp.broadcast_shapes(views.shape[:-1], distances.shape)
     except ValueError:
         raise ValueError(
             f"distances_m {distances.shape} must broadcast against view_directions {views.shape[:-1]}"
         ) from None
-    distances_value = concrete(distances_m)
-    if distances_value is not None and np.any(np.isnan(distances_value) | (distances_value < 0)):
-        raise ValueError("distances_m must be >= 0 [m] (inf: to the end of the ray), got negative or NaN values")
     return jnp.broadcast_to(views, shape + (3,)), jnp.broadcast_to(distances, shape)
 
 
@@ -192,8 +124,8 @@ def aerial_perspective(
             (the ground or the top of the atmosphere) stop there, so ``inf`` gives the whole ray.
             A renderer's z-depth is not this distance: divide it by the cosine of the angle
             between the ray and the optical axis.
-        config: resolutions and method (static). ``multiple_scattering="isotropic"`` adds the
-            isotropic multiple-scattering source; exact ``orders > 1`` are refused.
+        config: resolutions and method (static). ``IsotropicMultiple()`` adds the isotropic
+            multiple-scattering source; ``ExactOrders`` is refused.
         altitude_m: camera altitude [m], >= 0.
         units: ``"relative"`` or ``"absolute"`` (the in-scattered radiance; as :func:`skyjax.radiance`).
         samples: uniform quadrature segments over ``[0, d]`` added to the shell crossings (static).
@@ -201,7 +133,7 @@ def aerial_perspective(
     Returns:
         an :class:`AerialPerspective` with ``transmittance`` and ``inscattered`` ``[..., L]``.
     """
-    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
+    atmosphere, sun, altitude = check_inputs(atmosphere, sun_direction, altitude_m, config, units)
     views, distances = _check_rays(config, view_directions, distances_m, sun.dtype, samples)
     # Rays go in flat, so every batch of the same number of rays shares one compiled program.
     shape = distances.shape

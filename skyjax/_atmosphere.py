@@ -21,7 +21,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import Rule, enforce, is_concrete
 from ._colour import solar_irradiance
+from ._ozone import with_ozone_column
 from ._phase import MIE_PHASE_FUNCTIONS
 
 # Rayleigh scattering of dry air at sea level, beta_R = K / lambda_um^4 [1/m]; K reproduces the
@@ -35,10 +37,6 @@ RGB_WAVELENGTHS_NM = (680.0, 550.0, 440.0)
 
 def _float_array(x):
     return jnp.asarray(x, dtype=jnp.result_type(float))
-
-
-def _is_concrete(x) -> bool:
-    return not isinstance(x, jax.core.Tracer)
 
 
 class Atmosphere(eqx.Module):
@@ -147,7 +145,7 @@ class Atmosphere(eqx.Module):
         self.ozone_half_width_m = scalar("ozone_half_width_m", ozone_half_width_m)
         self.ground_albedo = spectral("ground_albedo", ground_albedo)
         if solar_irradiance is None:
-            if not _is_concrete(wavelengths_nm):
+            if not is_concrete(wavelengths_nm):
                 raise ValueError("solar_irradiance must be given when wavelengths_nm is traced")
             solar_irradiance = solar_irradiance_for(np.asarray(wavelengths_nm))
         self.solar_irradiance = spectral("solar_irradiance", solar_irradiance)
@@ -161,37 +159,8 @@ class Atmosphere(eqx.Module):
 
     def _check_values(self):
         """Refuse physically invalid values (only where the values are known, outside jit)."""
-        leaves = [getattr(self, f) for f in _ARRAY_FIELDS]
-        if not all(_is_concrete(x) for x in leaves):
-            return
-
-        def check(name, ok, valid):
-            value = np.asarray(getattr(self, name))
-            if not np.all(ok(value)):
-                raise ValueError(f"{name} must be {valid}, got {value}")
-
-        finite = np.isfinite
-        check("wavelengths_nm", lambda v: finite(v) & (v > 0), "positive [nm]")
-        check("bottom_radius_m", lambda v: finite(v) & (v > 0), "positive [m]")
-        check(
-            "top_radius_m",
-            lambda v: finite(v) & (v > np.asarray(self.bottom_radius_m)),
-            f"greater than bottom_radius_m = {float(self.bottom_radius_m)} [m]",
-        )
-        for name in ("rayleigh_scattering", "mie_scattering", "ozone_absorption", "rayleigh_density",
-                     "aerosol_density", "solar_irradiance"):
-            check(name, lambda v: finite(v) & (v >= 0), "finite and >= 0")
-        check(
-            "mie_extinction",
-            lambda v: finite(v) & (v >= np.asarray(self.mie_scattering) * (1 - 1e-6)),
-            "finite and >= mie_scattering [1/m]",
-        )
-        for name in ("rayleigh_scale_height_m", "mie_scale_height_m", "ozone_half_width_m"):
-            check(name, lambda v: finite(v) & (v > 0), "positive [m]")
-        check("ozone_center_m", finite, "finite [m]")
-        check("mie_g", lambda v: finite(v) & (v > -1) & (v < 1), "in the open interval (-1, 1)")
-        check("ground_albedo", lambda v: finite(v) & (v >= 0) & (v <= 1), "in [0, 1]")
-        check("sun_angular_radius_rad", lambda v: finite(v) & (v > 0) & (v < 0.5), "in (0, 0.5) [rad]")
+        if is_concrete(self):
+            enforce(ATMOSPHERE_RULES, self)
 
     @property
     def num_wavelengths(self) -> int:
@@ -238,12 +207,10 @@ class Atmosphere(eqx.Module):
         )
         params.update(overrides)
         atmosphere = cls(**params)
-        if _is_concrete(ozone_du) and np.ndim(ozone_du) == 0 and float(ozone_du) == 0.0:
+        if is_concrete(ozone_du) and np.ndim(ozone_du) == 0 and float(ozone_du) == 0.0:
             return atmosphere
         if "ozone_absorption" in overrides:
             raise ValueError("give either ozone_du [DU] or ozone_absorption [1/m], not both")
-        from ._ozone import with_ozone_column
-
         return with_ozone_column(atmosphere, ozone_du)
 
     @classmethod
@@ -285,32 +252,53 @@ def solar_irradiance_for(wavelengths_nm) -> np.ndarray:
 
 
 
-def checked(atmosphere: Atmosphere) -> Atmosphere:
-    """The atmosphere, with runtime checks of its values inside jit (``eqx.error_if``).
+def _positive(v):
+    return jnp.isfinite(v) & (v > 0)
 
-    Values built through ``Atmosphere(...)`` are checked at construction; these checks catch the
-    ones that arrive traced or are swapped in with ``eqx.tree_at`` (a fit stepping out of range).
+
+def _non_negative(v):
+    return jnp.isfinite(v) & (v >= 0)
+
+
+# Every value rule of an Atmosphere, once: applied at construction (values known) and by
+# checked() on the values a jitted computation receives.
+ATMOSPHERE_RULES = (
+    Rule("wavelengths_nm", lambda a: _positive(a.wavelengths_nm), "positive [nm]"),
+    Rule("bottom_radius_m", lambda a: _positive(a.bottom_radius_m), "positive [m]"),
+    Rule("top_radius_m", lambda a: jnp.isfinite(a.top_radius_m) & (a.top_radius_m > a.bottom_radius_m),
+         "finite and greater than bottom_radius_m [m]"),
+    *(Rule(name, lambda a, name=name: _non_negative(getattr(a, name)), f"finite and >= 0{unit}")
+      for name, unit in (("rayleigh_scattering", " [1/m]"), ("mie_scattering", " [1/m]"), ("ozone_absorption", " [1/m]"),
+                         ("rayleigh_density", ""), ("aerosol_density", ""), ("solar_irradiance", " [W m^-2 nm^-1]"))),
+    Rule("mie_extinction", lambda a: jnp.isfinite(a.mie_extinction) & (a.mie_extinction >= a.mie_scattering * (1 - 1e-6)),
+         "finite and >= mie_scattering [1/m]"),
+    *(Rule(name, lambda a, name=name: _positive(getattr(a, name)), "positive [m]")
+      for name in ("rayleigh_scale_height_m", "mie_scale_height_m", "ozone_half_width_m")),
+    Rule("ozone_center_m", lambda a: jnp.isfinite(a.ozone_center_m), "finite [m]"),
+    Rule("mie_g", lambda a: (a.mie_g > -1) & (a.mie_g < 1), "in the open interval (-1, 1)"),
+    Rule("ground_albedo", lambda a: (a.ground_albedo >= 0) & (a.ground_albedo <= 1), "in [0, 1]"),
+    Rule("sun_angular_radius_rad", lambda a: (a.sun_angular_radius_rad > 0) & (a.sun_angular_radius_rad < 0.5),
+         "in (0, 0.5) [rad]"),
+)
+
+
+def checked(atmosphere: Atmosphere) -> Atmosphere:
+    """The atmosphere after :data:`ATMOSPHERE_RULES`: a ``ValueError`` when its values are known,
+    runtime checks (``eqx.error_if``) when they are traced (values swapped in with
+    ``eqx.tree_at`` bypass the constructor, and a fit may step out of range).
     Set ``EQX_ON_ERROR=nan`` to get NaNs instead of an error.
     """
-    a = atmosphere
-    rules = [
-        ("aerosol_density", a.aerosol_density < 0, "aerosol_density must be >= 0"),
-        ("rayleigh_density", a.rayleigh_density < 0, "rayleigh_density must be >= 0"),
-        ("rayleigh_scattering", jnp.any(a.rayleigh_scattering < 0), "rayleigh_scattering must be >= 0 [1/m]"),
-        ("mie_scattering", jnp.any(a.mie_scattering < 0), "mie_scattering must be >= 0 [1/m]"),
-        ("mie_extinction", jnp.any(a.mie_extinction < a.mie_scattering * (1 - 1e-6)),
-         "mie_extinction must be >= mie_scattering [1/m]"),
-        ("ozone_absorption", jnp.any(a.ozone_absorption < 0), "ozone_absorption must be >= 0 [1/m]"),
-        ("mie_g", (a.mie_g <= -1) | (a.mie_g >= 1), "mie_g must be in the open interval (-1, 1)"),
-        ("rayleigh_scale_height_m", a.rayleigh_scale_height_m <= 0, "rayleigh_scale_height_m must be > 0 [m]"),
-        ("mie_scale_height_m", a.mie_scale_height_m <= 0, "mie_scale_height_m must be > 0 [m]"),
-        ("top_radius_m", a.top_radius_m <= a.bottom_radius_m, "top_radius_m must be greater than bottom_radius_m [m]"),
-        ("ground_albedo", jnp.any((a.ground_albedo < 0) | (a.ground_albedo > 1)), "ground_albedo must be in [0, 1]"),
-    ]
-    for name, bad, message in rules:
-        value = eqx.error_if(getattr(a, name), bad | jnp.any(jnp.isnan(getattr(a, name))), message)
-        a = eqx.tree_at(lambda m, name=name: getattr(m, name), a, value)
-    return a
+    return enforce(ATMOSPHERE_RULES, atmosphere)
+
+
+def canonical_atmosphere(atmosphere: Atmosphere) -> Atmosphere:
+    """The atmosphere with every leaf a strongly typed array of the floating dtype.
+
+    A leaf replaced by ``jnp.asarray(2.0)`` is weakly typed; without this a jitted function would
+    compile again for it.
+    """
+    dtype = jnp.result_type(float)
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), atmosphere)
 
 # ---------------------------------------------------------------------------------------------
 # Density profiles and extinction, shared by every table and map.

@@ -16,26 +16,16 @@ from __future__ import annotations
 import functools
 import math
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from ._atmosphere import Atmosphere, checked
+from ._atmosphere import Atmosphere, canonical_atmosphere, checked
+from ._checks import checked_altitude, checked_suns
 from ._config import SkyConfig
 from ._image import PROJECTIONS, SkyImage, image_radiance, projection_directions
-from ._sky import (
-    TRACE_COUNTS,
-    SkyMap,
-    canonical_atmosphere,
-    check_types,
-    concrete,
-    map_directions,
-    precompute_tables,
-    radiance_for_views,
-    to_units,
-)
+from ._sky import SkyMap, check_types, counted, map_directions, sky_tables_pure, tables_radiance, to_units
 
 
 def stack_atmospheres(atmospheres) -> Atmosphere:
@@ -57,24 +47,13 @@ def _prepare(atmosphere, sun_directions, altitude_m, config, units):
     check_types(atmosphere, config, units)
     atmosphere = canonical_atmosphere(atmosphere)
     dtype = atmosphere.bottom_radius_m.dtype
-    suns = jnp.asarray(sun_directions, dtype=dtype)
-    if suns.ndim != 2 or suns.shape[1] != 3 or suns.shape[0] == 0:
-        raise ValueError(f"sun_directions must have shape [count >= 1, 3], got {suns.shape}")
-    value = concrete(sun_directions)
-    if value is not None:
-        norms = np.linalg.norm(value, axis=-1)
-        if not np.all(np.isfinite(norms)) or np.any(np.abs(norms - 1) > 1e-3):
-            raise ValueError("sun_directions must be unit vectors")
+    suns = checked_suns(sun_directions, dtype)
     if _is_stacked(atmosphere) and atmosphere.wavelengths_nm.shape[0] != suns.shape[0]:
         raise ValueError(
             f"a stacked atmosphere must have one entry per sun direction: {atmosphere.wavelengths_nm.shape[0]} "
             f"atmospheres for {suns.shape[0]} sun directions"
         )
-    altitude = jnp.asarray(altitude_m, dtype=dtype)
-    altitude_value = concrete(altitude_m)
-    if altitude.shape != () or (altitude_value is not None and (not np.isfinite(altitude_value) or altitude_value < 0)):
-        raise ValueError(f"altitude_m must be a finite scalar >= 0 [m], got {altitude_m!r}")
-    return atmosphere, suns, altitude
+    return atmosphere, suns, checked_altitude(altitude_m, dtype)
 
 
 def _pad(tree, total):
@@ -104,17 +83,14 @@ def _batched_program(per_sky, config: SkyConfig, batch_size: int, devices: tuple
     program = jax.shard_map(shard, mesh=mesh, in_specs=(PartitionSpec(), PartitionSpec("sky")),
                             out_specs=PartitionSpec("sky"), check_vma=False)
 
-    @jax.jit
     def run(shared, inputs):
-        TRACE_COUNTS["batch"] += 1
         altitude, atmosphere = shared
-        altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
         if atmosphere is None:
-            return program((altitude, None, None), inputs)
+            return program((altitude, None), inputs)
         atmosphere = checked(atmosphere)
-        return program((altitude, atmosphere, precompute_tables(atmosphere, config)), inputs)
+        return program((altitude, sky_tables_pure(atmosphere, config)), inputs)
 
-    return run
+    return jax.jit(counted(run))
 
 
 def _run(per_sky, config, shared, inputs, count, batch_size, devices):
@@ -137,12 +113,11 @@ def _map_body(config, units):
 
 def _make_map_body(config, units):
     def body(shared, inputs):
-        altitude, shared_atmosphere, shared_table = shared
+        altitude, shared_tables = shared
         sun, stacked_atmosphere = inputs
-        atmosphere = shared_atmosphere if stacked_atmosphere is None else checked(stacked_atmosphere)
-        table, multiple = shared_table if stacked_atmosphere is None else precompute_tables(atmosphere, config)
-        views = map_directions(config, atmosphere.bottom_radius_m.dtype)[2]
-        return to_units(radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple), atmosphere, units)
+        tables = shared_tables if stacked_atmosphere is None else sky_tables_pure(checked(stacked_atmosphere), config)
+        views = map_directions(config, tables.atmosphere.bottom_radius_m.dtype)[2]
+        return to_units(tables_radiance(tables, sun, views, altitude), tables.atmosphere, units)
 
     return body
 
@@ -196,12 +171,11 @@ def _image_body(config, units, projection, width, height, method, sun_disk):
 
 def _make_image_body(config, units, projection, width, height, method, sun_disk):
     def body(shared, inputs):
-        altitude, shared_atmosphere, shared_table = shared
+        altitude, shared_tables = shared
         sun, stacked_atmosphere = inputs
-        atmosphere = shared_atmosphere if stacked_atmosphere is None else checked(stacked_atmosphere)
-        table, multiple = shared_table if stacked_atmosphere is None else precompute_tables(atmosphere, config)
+        tables = shared_tables if stacked_atmosphere is None else sky_tables_pure(checked(stacked_atmosphere), config)
         dirs, mask = projection_directions(projection, width, height)
-        return image_radiance(atmosphere, table, multiple, sun, altitude, dirs, mask, config, method=method, sun_disk=sun_disk,
+        return image_radiance(tables, sun, altitude, dirs, mask, method=method, sun_disk=sun_disk,
                               limb_darkening=False, pixel_rad=np.pi / height, units=units)
 
     return body

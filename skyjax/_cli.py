@@ -9,7 +9,13 @@ import os
 import sys
 import time
 
+import jax.numpy as jnp
 import numpy as np
+
+import skyjax
+
+from ._fit import FIT_PARAMETERS, camera_directions
+from ._io import atomic_path
 
 RENDER_HELP = """Render a clear sky and write it as OpenEXR (linear, absolute units) and PNG.
 
@@ -153,7 +159,7 @@ PLAN_HELP = """Pick the cheapest configuration whose measured error meets an acc
 
 The error is the relative sky radiance error against the float64 reference configuration (median,
 95th percentile or maximum over the sky above the horizon), from the measured error model of
-skyjax.plan (README, "Planning"). Prints every candidate with its predicted error and measured
+skyjax.plan (docs/planning.md). Prints every candidate with its predicted error and measured
 times (512 views, 2-core CPU), the choice marked."""
 
 
@@ -195,7 +201,6 @@ def _add_plan_parser(sub):
 
 
 def _plan(args) -> int:
-    import skyjax
 
     try:
         scene = skyjax.Scene(sun_elevation_deg_range=args.sun_elevation, aerosol_density_range=args.aerosol_density,
@@ -206,22 +211,23 @@ def _plan(args) -> int:
         print(f"skyjax plan: {e}", file=sys.stderr)
         return 1
     print(skyjax.describe_plan(p))
-    changes = {k: v for k, v in p.config.to_dict().items() if v != skyjax.SkyConfig().to_dict()[k]}
-    args_text = ", ".join(f"{k}={tuple(v) if isinstance(v, list) else v!r}" for k, v in changes.items())
-    print(f"config: skyjax.SkyConfig({args_text})" + ("  # float64: enable jax_enable_x64" if p.dtype == "float64" else ""))
+    print(f"config: {p.config.spelling()}" + ("  # float64: enable jax_enable_x64" if p.dtype == "float64" else ""))
     return 0
 
 
 def _sky_config(args, projection_low_deg) -> "skyjax.SkyConfig":
-    import skyjax
 
     return skyjax.SkyConfig(shell_count=args.shells, map_shape=args.map_size,
                             elevation_range_deg=(projection_low_deg, 90.0),
-                            multiple_scattering=args.multiple_scattering)
+                            scattering=_method(args.multiple_scattering))
+
+
+def _method(multiple_scattering: str):
+
+    return skyjax.IsotropicMultiple() if multiple_scattering == "isotropic" else skyjax.SingleScattering()
 
 
 def _render(args) -> int:
-    import skyjax
 
     if not args.output.lower().endswith(".exr"):
         print(f"skyjax render: error: --output must end in .exr, got {args.output!r}", file=sys.stderr)
@@ -275,7 +281,6 @@ def _progress(done, total, start, width=30):
 
 
 def _write_json_atomic(path, payload):
-    from ._io import atomic_path
 
     with atomic_path(path) as tmp:
         with open(tmp, "w") as f:
@@ -283,9 +288,7 @@ def _write_json_atomic(path, payload):
 
 
 def _batch(args) -> int:
-    import jax.numpy as jnp
 
-    import skyjax
 
     wavelengths = args.wavelengths if isinstance(args.wavelengths, tuple) else _wavelengths(args.wavelengths)
     elevations = args.sun_elevation if isinstance(args.sun_elevation, tuple) else _sun_range("--sun-elevation", -90, 90)(args.sun_elevation)
@@ -353,7 +356,6 @@ def _batch(args) -> int:
 
 def _contact_sheet(folder, manifest, exposure):
     """A grid of the batch's previews with one exposure for all, so brightness compares."""
-    import skyjax
 
     images = [skyjax.read_exr(os.path.join(folder, s["file"]))[0]["RGB"] for s in manifest["skies"]]
     count = len(images)
@@ -400,7 +402,6 @@ def _camera(text):
 
 
 def _fit_names(text):
-    from ._fit import FIT_PARAMETERS
 
     names = [n.strip() for n in text.split(",") if n.strip()]
     unknown = [n for n in names if n not in FIT_PARAMETERS]
@@ -459,7 +460,6 @@ def _add_fit_parser(sub):
 
 
 def _read_image(path, what):
-    import skyjax
 
     if not os.path.isfile(path):
         raise ValueError(f"{what} not found: {path}")
@@ -502,9 +502,7 @@ def _residual_preview(residuals, mask, rms):
 
 
 def _fit(args) -> int:
-    import skyjax
 
-    from ._fit import camera_directions
 
     if not args.output.lower().endswith(".json"):
         print(f"skyjax fit: error: --output must end in .json, got {args.output!r}", file=sys.stderr)
@@ -541,7 +539,7 @@ def _fit(args) -> int:
     atmosphere = skyjax.Atmosphere.earth(wavelengths, aerosol_density=args.aerosol_density,
                                          mie_scale_height_m=args.mie_scale_height, mie_g=args.mie_g,
                                          ground_albedo=args.ground_albedo)
-    config = skyjax.SkyConfig(shell_count=args.shells, multiple_scattering=args.multiple_scattering)
+    config = skyjax.SkyConfig(shell_count=args.shells, scattering=_method(args.multiple_scattering))
     print(f"skyjax fit: {cols} x {rows} pixels ({int(valid.sum())} valid), fitting {', '.join(args.fit)} ...",
           file=sys.stderr, flush=True)
     try:

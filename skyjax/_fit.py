@@ -42,7 +42,6 @@ size reuse the compiled program (the valid samples are packed and padded to a mu
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import math
 import time
@@ -54,26 +53,13 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from ._atmosphere import Atmosphere
+from ._atmosphere import Atmosphere, canonical_atmosphere
 from ._camera import PinholeCamera
 from ._config import SkyConfig
 from ._geometry import direction
 from ._image import projection_directions
 from ._safe import safe_divide
-from ._sky import (
-    SkyMap,
-    canonical_atmosphere,
-    check_types,
-    map_directions,
-    precompute_tables,
-    radiance_for_views,
-    sample_sky_map,
-    to_units,
-)
-
-# Number of traces of the residual function and of the jitted solve (Python side effects that run
-# only while tracing): tests use them to prove that new data do not recompile.
-FIT_TRACE_COUNTS: collections.Counter = collections.Counter()
+from ._sky import SkyMap, check_types, counted, map_directions, sample_sky_map, sky_tables_pure, tables_radiance, to_units
 
 # Atmosphere fields that can be fitted, with their coordinate map.
 _POSITIVE = ("aerosol_density", "mie_scale_height_m", "rayleigh_scale_height_m", "rayleigh_density")
@@ -201,15 +187,15 @@ def _model(setup: _Setup, data: _Data, x):
     # No runtime value checks (checked()): the coordinate maps keep every fitted value in its
     # domain, and the fixed ones were checked when the Atmosphere was built.
     atmosphere, sun = _atmosphere_and_sun(setup, data, x)
-    table, multiple = precompute_tables(atmosphere, setup.config)
+    tables = sky_tables_pure(atmosphere, setup.config)
     if setup.model == "map":
         # The sky map of config (map_shape over elevation_range_deg), interpolated at the samples.
         elevation, azimuth, map_views = map_directions(setup.config, data.views.dtype)
-        sky = SkyMap(radiance=radiance_for_views(atmosphere, table, sun, map_views, data.altitude_m, setup.config, multiple),
+        sky = SkyMap(radiance=tables_radiance(tables, sun, map_views, data.altitude_m),
                      elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun)
         rad = sample_sky_map(sky, data.views)
     else:
-        rad = radiance_for_views(atmosphere, table, sun, data.views, data.altitude_m, setup.config, multiple)
+        rad = tables_radiance(tables, sun, data.views, data.altitude_m)
     return to_units(rad, atmosphere, setup.units) @ data.channel_matrix
 
 
@@ -260,12 +246,12 @@ def _split(setup: _Setup, z):
     return z[:p], z[p:]
 
 
-def _objective(z, args):
+@counted
+def residual_function(z, args):
     """The solver's residual function of coordinates ``z`` (physical ones, then explicit log k).
 
     Returns the residuals ``[N * C]`` and, as auxiliary output, the exposure's ``log k``.
     """
-    FIT_TRACE_COUNTS["residual"] += 1
     setup, data = args
     x, log_k_shift = _split(setup, z)
     model = _model(setup, data, x)
@@ -295,10 +281,9 @@ def _progress(**kwargs):
     jax.debug.print("skyjax fit: step {} loss {} (last accepted {})", step, loss, best)
 
 
-@eqx.filter_jit
-def _solve(setup: _Setup, data: _Data, solver, max_steps: int):
+@counted
+def solve_body(setup: _Setup, data: _Data, solver, max_steps: int):
     """The whole fit in one compiled program: solve, then residuals, model and Jacobian at the end."""
-    FIT_TRACE_COUNTS["solve"] += 1
     p = len(setup.names)
     dtype = data.views.dtype
     x0 = jnp.zeros((p,), dtype)
@@ -308,13 +293,16 @@ def _solve(setup: _Setup, data: _Data, solver, max_steps: int):
         # Start the explicit exposures at their closed-form optimum for the start parameters.
         data = eqx.tree_at(lambda d: d.log_exposure_start, data,
                            _optimal_log_exposure(setup, data, _model(setup, data, x0)))
-    sol = optx.least_squares(_objective, solver, z0, args=(setup, data), has_aux=True, max_steps=max_steps,
+    sol = optx.least_squares(residual_function, solver, z0, args=(setup, data), has_aux=True, max_steps=max_steps,
                              throw=False)
     x, _ = _split(setup, sol.value)
     log_k = sol.aux
     z_full = jnp.concatenate([x, log_k])
     jacobian, (residuals, model) = jax.jacfwd(_full_residuals, has_aux=True)(z_full, setup, data)
     return x, log_k, sol.result, sol.stats["num_steps"], residuals, model, jacobian
+
+
+_solve = eqx.filter_jit(solve_body)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -502,7 +490,7 @@ def fit(
             :func:`camera_directions`), then ``measured`` is the image ``[rows, cols, C]``.
         measured: the data ``[..., C]`` (any linear unit when an exposure is fitted).
         config: the sky's resolution and method (static). Real skies need multiple scattering:
-            ``multiple_scattering="isotropic"``.
+            ``SkyConfig(scattering=skyjax.IsotropicMultiple())``.
         parameters: names from ``FIT_PARAMETERS`` (a tuple or a comma-separated string):
             ``aerosol_density``, ``mie_scale_height_m``, ``rayleigh_scale_height_m``,
             ``rayleigh_density``, ``mie_g``, ``ground_albedo`` (one grey value; needs multiple
@@ -548,9 +536,9 @@ def fit(
         raise ValueError(f"on_failure must be 'warn' or 'raise', got {on_failure!r}")
     if not isinstance(max_steps, int) or max_steps < 1:
         raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-    if "ground_albedo" in names and config.multiple_scattering == "none":
-        raise ValueError("ground_albedo has no effect with SkyConfig(multiple_scattering='none') (black ground); "
-                         "use multiple_scattering='isotropic' to fit it")
+    if "ground_albedo" in names and not config.scattering.multiple:
+        raise ValueError("ground_albedo has no effect with SkyConfig(scattering=SingleScattering()) (black ground); "
+                         "use scattering=skyjax.IsotropicMultiple() or ExactOrders() to fit it")
     if fit_exposure and exposure == "none":
         raise ValueError("fit_exposure=True needs exposure='common' or 'per_channel'")
     solver = _make_solver(solver, rtol, atol, verbose)

@@ -14,18 +14,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._atmosphere import Atmosphere, checked
+from ._atmosphere import Atmosphere
 from ._config import SkyConfig
+from ._gather import direct_sun_transmittance
 from ._geometry import direction
+from ._limb import limb_darkened_disk, limb_darkening_coefficients
 from ._sky import (
     SkyMap,
-    _check_inputs,
+    SkyTables,
+    check_inputs,
     map_directions,
-    precompute_tables,
-    radiance_for_views,
     sample_sky_map,
+    sky_tables_pure,
     sun_transmittance,
-    sun_transmittance_pure,
+    tables_radiance,
     to_units,
 )
 
@@ -101,8 +103,6 @@ def sun_disk_radiance_with_transmittance(atmosphere, sun_direction, directions, 
     """:func:`sun_disk_radiance` for a known direct-beam transmittance ``[L]`` (pure)."""
     a = jnp.maximum(atmosphere.sun_angular_radius_rad, min_angular_radius_rad)
     if limb_darkening:
-        from ._limb import limb_darkened_disk, limb_darkening_coefficients
-
         coefficients = limb_darkening_coefficients(atmosphere.wavelengths_nm).astype(transmitted.dtype)
         disk = limb_darkened_disk(coefficients, jnp.asarray(sun_direction, dtype=transmitted.dtype),
                                   jnp.asarray(directions, dtype=transmitted.dtype), a)
@@ -138,7 +138,7 @@ def render_image(
     """
     if method not in ("pixel", "map"):
         raise ValueError(f"method must be 'pixel' or 'map', got {method!r}")
-    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
+    atmosphere, sun, altitude = check_inputs(atmosphere, sun_direction, altitude_m, config, units)
     if camera is not None:
         dirs, mask = camera.directions()
         pixel_rad = 2.0 * float(np.tan(np.deg2rad(camera.fov_deg) / 2.0)) / camera.width
@@ -152,33 +152,30 @@ def render_image(
 
 @eqx.filter_jit
 def _render_image(atmosphere, sun, altitude, dirs, mask, config, method, sun_disk, limb_darkening, pixel_rad, units):
-    atmosphere = checked(atmosphere)
-    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
-    table, multiple = precompute_tables(atmosphere, config)
-    return image_radiance(atmosphere, table, multiple, sun, altitude, dirs, mask, config, method=method, sun_disk=sun_disk,
+    return image_radiance(sky_tables_pure(atmosphere, config), sun, altitude, dirs, mask, method=method, sun_disk=sun_disk,
                           limb_darkening=limb_darkening, pixel_rad=pixel_rad, units=units)
 
 
-def image_radiance(atmosphere, table, multiple, sun, altitude, dirs, mask, config, *, method, sun_disk, limb_darkening,
-                   pixel_rad, units):
+def image_radiance(tables: SkyTables, sun, altitude, dirs, mask, *, method, sun_disk, limb_darkening, pixel_rad, units):
     """An image's radiance ``[rows, cols, L]`` from a configuration's tables (pure; the body of
     :func:`render_image` and of each sky of :func:`skyjax.render_batch`).
 
     ``method="pixel"`` traces every direction of ``dirs``, ``"map"`` interpolates the sky map of
-    ``config``; the sun's disk (when ``sun_disk`` and ``config`` has the effect) is at least
+    the tables' configuration; the sun's disk (when ``sun_disk`` and ``config`` has the effect) is at least
     ``0.75 pixel_rad`` in radius; 0 outside ``mask``.
     """
+    atmosphere, config = tables.atmosphere, tables.config
     dtype = atmosphere.bottom_radius_m.dtype
     dirs = dirs.astype(dtype)
     if method == "pixel":
-        rad = radiance_for_views(atmosphere, table, sun, dirs, altitude, config, multiple)
+        rad = tables_radiance(tables, sun, dirs, altitude)
     else:
         elevation, azimuth, views = map_directions(config, dtype)
-        sky = SkyMap(radiance=radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple),
+        sky = SkyMap(radiance=tables_radiance(tables, sun, views, altitude),
                      elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun)
         rad = sample_sky_map(sky, dirs)
     if sun_disk and config.has("sun_disk"):
-        transmitted = sun_transmittance_pure(atmosphere, sun, altitude, config)
+        transmitted = direct_sun_transmittance(atmosphere, sun, altitude, config)
         rad = rad + sun_disk_radiance_with_transmittance(atmosphere, sun, dirs, transmitted, 0.75 * pixel_rad,
                                                          limb_darkening=limb_darkening and config.has("limb_darkening"))
     return jnp.where(mask[..., None], to_units(rad, atmosphere, units), 0.0)

@@ -14,6 +14,7 @@ import tempfile
 import zlib
 
 import numpy as np
+import OpenEXR
 
 from ._colour import linear_srgb_from_spectrum, srgb_encode
 
@@ -58,7 +59,6 @@ def write_exr(path, rgb=None, *, spectral=None, wavelengths_nm=None, metadata: d
             atmosphere, configuration).
         half: store 16-bit half floats instead of 32-bit floats.
     """
-    import OpenEXR
 
     dtype = np.float16 if half else np.float32
     channels = {}
@@ -93,7 +93,6 @@ def read_exr(path):
     ``[rows, cols, 3]`` when R, G and B are present, and ``"spectral"`` / ``"wavelengths_nm"`` for
     spectral-layout channels); ``metadata`` is the ``"skyjax"`` header dict (empty if absent).
     """
-    import OpenEXR
 
     path = os.fspath(path)
     if not os.path.isfile(path):

@@ -92,8 +92,7 @@ def planner_candidates() -> tuple[str, ...]:
 
 def candidate_config(name: str) -> SkyConfig:
     """The :class:`SkyConfig` of candidate ``name`` (its dtype: :func:`candidate_dtype`)."""
-    changes = {k: tuple(v) if isinstance(v, list) else v for k, v in _candidate(name)["changes"].items()}
-    return SkyConfig(**changes)
+    return SkyConfig.from_dict(_candidate(name)["changes"])
 
 
 def candidate_dtype(name: str) -> str:
@@ -260,7 +259,7 @@ def plan(target: float = 0.01, scene: Scene = Scene(sun_elevation_deg_range=(0.0
         best = min(options, key=lambda o: o.predicted_error)
         raise ValueError(f"no measured configuration meets a {metric} error of {target:g} over this scene: the most accurate, "
                          f"{best.name!r}, reaches {best.predicted_error:.3g}; use SkyConfig.preset('reference') in float64 "
-                         f"(README, 'Accuracy against time', gives its own convergence) or a looser target")
+                         f"(experiments/results/accuracy_vs_time.json gives its own convergence) or a looser target")
     best = meeting[0]
     return Plan(best.config, best.dtype, best.name, float(target), metric, best.predicted_error, best.steady_s,
                 best.compile_s, tuple(options))

@@ -30,7 +30,7 @@ Rules (``tol`` the relative tolerance, ``e_min`` the lowest sun elevation):
   ``e_min > acos(R / r) + acos(R / r_top) + 0.77 deg`` gives a visible fraction of exactly 1 at
   every sample of single scattering. The multiple-scattering tables reach further, yet measured
   (isotropic table, 16 sun nodes) the shadow changes the sky by < 1e-6 relative with the sun at
-  10 degrees and 4e-3 at 2 degrees (README, "Effects").
+  10 degrees and 4e-3 at 2 degrees (docs/effects.md).
 - ``multiple`` (and its orders): each order adds about ``r`` times the previous one,
   ``r = 1 - exp(-4 tau_s(lambda_min)) + 1.5 a_max`` (``tau_s`` the vertical scattering optical
   depth with the largest aerosol, ``a_max`` the largest ground albedo). The factors 4 and 1.5 are
@@ -58,7 +58,7 @@ import numpy as np
 
 from ._atmosphere import RGB_WAVELENGTHS_NM
 from ._config import EFFECTS, SkyConfig
-from ._ozone import DOBSON_UNIT_PER_M2, OZONE_CROSS_SECTION_RANGE_NM, STANDARD_OZONE_COLUMN_DU
+from ._ozone import DOBSON_UNIT_PER_M2, OZONE_CROSS_SECTION_RANGE_NM, STANDARD_OZONE_COLUMN_DU, ozone_cross_section
 
 OUTPUTS = ("sky_image", "irradiance", "aerial_perspective")
 
@@ -172,8 +172,6 @@ def ozone_contribution(scene: Scene) -> float:
     low, high = OZONE_CROSS_SECTION_RANGE_NM
     if scene.sun_elevation_deg_range[0] < 0.0 or min(scene.wavelengths_nm) < low or max(scene.wavelengths_nm) > high:
         return math.inf
-    from ._ozone import ozone_cross_section
-
     sigma = np.asarray(ozone_cross_section(np.asarray(scene.wavelengths_nm)))
     tau = sigma * scene.ozone_column_du * DOBSON_UNIT_PER_M2
     m_sun = shell_air_mass(scene.sun_elevation_deg_range[0], _OZONE_PEAK_M)
@@ -211,11 +209,11 @@ def explain_choice(scene: Scene, tolerance: float = 0.01, base: SkyConfig = SkyC
                      f"lowest sun {scene.sun_elevation_deg_range[0]} deg vs shadow-free above {e_free:.2f} deg")
 
     r = order_ratio(scene)
-    multiple_base = base.orders >= 2 or base.multiple_scattering != "none"
-    if not multiple_base:
+    highest = base.scattering.highest_order
+    if highest == 1:
         orders, why = 1, "single scattering in the base configuration"
-    elif base.orders >= 2:
-        orders = base.orders
+    elif highest is not None:
+        orders = highest
         while orders > 1 and r ** (orders - 1) < tolerance:
             orders -= 1
         why = f"order ratio estimate {r:.3g}: orders beyond {orders} add about {r ** orders:.3g}"
@@ -239,10 +237,4 @@ def choose_config(scene: Scene, tolerance: float = 0.01, base: SkyConfig = SkyCo
     exact orders may be lowered, and a multiple-scattering treatment dropped."""
     choice = explain_choice(scene, tolerance, base)
     effects = frozenset(e for e in EFFECTS if choice[e][0] and e in base.effects)
-    orders = choice["orders"]
-    changes = dict(effects=effects)
-    if orders == 1:
-        changes.update(orders=1, multiple_scattering="none")
-    elif base.orders >= 2:
-        changes.update(orders=orders)
-    return base.replace(**changes)
+    return base.replace(effects=effects, scattering=base.scattering.truncated(choice["orders"]))

@@ -1,25 +1,25 @@
-"""The public sky computations: the sky map over elevation x azimuth, and radiance per direction."""
+"""The public sky computations: the sky map over elevation x azimuth, and radiance per direction.
+
+Every entry point does the same three things and nothing else: check its arguments
+(:mod:`skyjax._checks`), build the tables of its configuration (:func:`sky_tables_pure`: the
+transmittance table and the scattering method's own), and gather along the view rays
+(:mod:`skyjax._gather`).
+"""
 
 from __future__ import annotations
-
-import collections
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from ._atmosphere import Atmosphere, checked, extinction_per_species
+from ._atmosphere import Atmosphere, canonical_atmosphere, checked
+from ._checks import checked_altitude, checked_sun, checked_views
 from ._config import SkyConfig
-from ._geometry import direction, map_azimuths, map_elevations, ray_samples
-from ._single import ScatteringMaps, single_scattering_maps, sun_visible_fraction, view_ray_columns
+from ._gather import ScatteringMaps, direct_sun_transmittance, gather, radiance_for_views
+from ._geometry import direction, map_azimuths, map_elevations
 from ._transmittance import transmittance_table
 
 UNITS = ("relative", "absolute")
-
-# Number of times each jitted entry point has been traced (a Python side effect that runs only
-# while tracing): tests use it to prove that new parameter values do not recompile.
-TRACE_COUNTS: collections.Counter = collections.Counter()
 
 
 class SkyMap(eqx.Module):
@@ -53,80 +53,75 @@ def check_types(atmosphere, config, units):
         raise ValueError(f"units must be one of {UNITS}, got {units!r}")
 
 
-def _check_inputs(atmosphere, sun_direction, altitude_m, config, units):
+def check_inputs(atmosphere, sun_direction, altitude_m, config, units):
+    """The checked arguments every entry point takes: (atmosphere, sun [3], altitude [])."""
     check_types(atmosphere, config, units)
+    atmosphere = checked(canonical_atmosphere(atmosphere))
     dtype = atmosphere.bottom_radius_m.dtype
-    sun = jnp.asarray(sun_direction, dtype=dtype)
-    atmosphere = canonical_atmosphere(atmosphere)
-    if sun.shape != (3,):
-        raise ValueError(f"sun_direction must be an ENU vector of shape (3,), got shape {sun.shape}")
-    altitude = jnp.asarray(altitude_m, dtype=dtype)
-    if altitude.shape != ():
-        raise ValueError(f"altitude_m must be a scalar [m], got shape {altitude.shape}")
-    altitude_value = concrete(altitude_m)
-    if altitude_value is not None and (not np.isfinite(altitude_value) or altitude_value < 0):
-        raise ValueError(f"altitude_m must be finite and >= 0 (above the ground) [m], got {float(altitude_value)}")
-    sun_value = concrete(sun_direction)
-    if sun_value is not None:
-        norm = float(np.linalg.norm(sun_value))
-        if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
-            raise ValueError(f"sun_direction must be a unit vector, got norm {norm}")
-    return atmosphere, sun, altitude
+    return atmosphere, checked_sun(sun_direction, dtype), checked_altitude(altitude_m, dtype)
 
 
-def concrete(x):
-    """``x`` as a numpy array when its value is known (not traced), else None."""
-    if isinstance(x, jax.core.Tracer):
-        return None
-    return np.asarray(x)
+class SkyTables(eqx.Module):
+    """The tables of one atmosphere and configuration, computed once for many suns and views.
 
+    Every table is over altitude and sun zenith angle (and, for the exact orders, view zenith and
+    sun-view angles), never over one sun direction or viewer: :func:`sky_tables` builds them once
+    and :func:`radiance_from_tables` / :func:`sky_map_from_tables` then cost only the view rays
+    (for five exact orders the tables are 3.3 s of a 4.7 s call;
+    ``experiments/results/bench_orders.json``). Differentiable like every other result (a pytree
+    of arrays).
 
-def canonical_atmosphere(atmosphere: Atmosphere) -> Atmosphere:
-    """The atmosphere with every leaf a strongly typed array of the floating dtype.
-
-    A leaf replaced by ``jnp.asarray(2.0)`` is weakly typed; without this a jitted function would
-    compile again for it.
+    Fields:
+        atmosphere: the (checked) atmosphere the tables were computed for.
+        transmittance: the transmittance table.
+        method: the scattering method's tables (``config.scattering.tables``), or None.
+        config: the configuration (static).
     """
-    dtype = jnp.result_type(float)
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=dtype), atmosphere)
+
+    atmosphere: Atmosphere
+    transmittance: object
+    method: object
+    config: SkyConfig = eqx.field(static=True)
 
 
-def precompute_tables(atmosphere, config: SkyConfig):
-    """The tables a configuration needs: the transmittance table, and the isotropic
-    multiple-scattering table (``config.multiple_scattering == "isotropic"``) or the tables of
-    orders 2..N (``config.orders >= 2``), else None."""
-    table = transmittance_table(atmosphere, config)
-    if config.multiple_scattering == "isotropic":
-        from ._multiple import isotropic_multiple_scattering_table
-
-        return table, isotropic_multiple_scattering_table(atmosphere, table, config)
-    if config.orders >= 2:
-        from ._orders import order_tables
-
-        return table, order_tables(atmosphere, table, config)
-    return table, None
+def sky_tables_pure(atmosphere, config: SkyConfig) -> SkyTables:
+    """The tables ``config`` needs (pure): the transmittance table of its species, then the
+    scattering method's own."""
+    table = transmittance_table(atmosphere, config.transmittance_shape, config.transmittance_steps, config.species)
+    return SkyTables(atmosphere=atmosphere, transmittance=table, method=config.scattering.tables(atmosphere, table, config),
+                     config=config)
 
 
 def to_units(radiance, atmosphere, units):
     return radiance * atmosphere.solar_irradiance if units == "absolute" else radiance
 
 
-@eqx.filter_jit
-def _sky_map(atmosphere, sun, altitude, config, units):
-    TRACE_COUNTS["sky_map"] += 1
-    atmosphere = checked(atmosphere)
-    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
+def tables_radiance(tables: SkyTables, sun, views, altitude):
+    """Relative radiance ``[..., L]`` for view directions ``[..., 3]`` from tables (pure)."""
+    return radiance_for_views(tables.atmosphere, tables.transmittance, tables.method, sun, views, altitude, tables.config)
+
+
+def counted(fn):
+    """``fn`` with its traces counted (``eqx.debug.get_num_traces``): the body of a jitted entry
+    point, so that tests can prove that new parameter values do not compile again."""
+    return eqx.debug.assert_max_traces(fn, max_traces=None)
+
+
+def map_directions(config: SkyConfig, dtype):
+    """The sky map's grids (elevation ``[H]``, azimuth ``[W]``) and view directions ``[H, W, 3]``."""
+    elevation = jnp.asarray(map_elevations(config.map_shape[0], config.elevation_range_deg, config.elevation_spacing),
+                            dtype=dtype)
+    azimuth = jnp.asarray(map_azimuths(config.map_shape[1]), dtype=dtype)
+    return elevation, azimuth, direction(azimuth[None, :], elevation[:, None])
+
+
+@counted
+def sky_map_body(atmosphere, sun, altitude, config, units):
     elevation, azimuth, views = map_directions(config, atmosphere.bottom_radius_m.dtype)
-    table, multiple = precompute_tables(atmosphere, config)
-    radiance = radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple)  # chunked
-    return SkyMap(
-        radiance=to_units(radiance, atmosphere, units),
-        elevation=elevation,
-        azimuth=azimuth,
-        wavelengths_nm=atmosphere.wavelengths_nm,
-        sun_direction=sun,
-        units=units,
-    )
+    tables = sky_tables_pure(atmosphere, config)
+    return SkyMap(radiance=to_units(tables_radiance(tables, sun, views, altitude), atmosphere, units),
+                  elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun,
+                  units=units)
 
 
 def sky_map(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0, units="relative") -> SkyMap:
@@ -143,111 +138,53 @@ def sky_map(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig
     Returns:
         a :class:`SkyMap`; ``radiance`` has shape ``[H, W, L]``.
     """
-    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
+    atmosphere, sun, altitude = check_inputs(atmosphere, sun_direction, altitude_m, config, units)
     return _sky_map(atmosphere, sun, altitude, config, units)
 
 
-def radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple=None):
-    """Relative radiance ``[..., L]`` for view directions ``[..., 3]`` with a given table, in chunks
-    of ``config.ray_batch_size`` rays (pure; used by the single and the batched entry points)."""
-    shape = views.shape[:-1]
-    flat = views.reshape(-1, 3)
-    flat = flat / jnp.linalg.norm(flat, axis=-1, keepdims=True)
-
-    def one(view):
-        return single_scattering_maps(atmosphere, table, sun, view, altitude, config, multiple).radiance
-
-    batch = config.ray_batch_size
-    if config.orders >= 2:
-        # Each ray of the second order holds [samples, n_omega, 16 corners] lookups: fewer at once.
-        batch = min(batch or flat.shape[0], 256)
-    if batch is None or flat.shape[0] <= batch:
-        out = jax.vmap(one)(flat)
-    else:
-        out = jax.lax.map(one, flat, batch_size=batch)
-    return out.reshape(*shape, -1)
+@counted
+def radiance_body(atmosphere, sun, views, altitude, config, units):
+    return to_units(tables_radiance(sky_tables_pure(atmosphere, config), sun, views, altitude), atmosphere, units)
 
 
-def map_directions(config: SkyConfig, dtype):
-    """The sky map's grids (elevation ``[H]``, azimuth ``[W]``) and view directions ``[H, W, 3]``."""
-    elevation = jnp.asarray(map_elevations(config), dtype=dtype)
-    azimuth = jnp.asarray(map_azimuths(config), dtype=dtype)
-    return elevation, azimuth, direction(azimuth[None, :], elevation[:, None])
-
-
-@eqx.filter_jit
-def _radiance(atmosphere, sun, views, altitude, config, units):
-    TRACE_COUNTS["radiance"] += 1
-    atmosphere = checked(atmosphere)
-    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
-    table, multiple = precompute_tables(atmosphere, config)
-    return to_units(radiance_for_views(atmosphere, table, sun, views, altitude, config, multiple), atmosphere, units)
-
-
-def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: SkyConfig = SkyConfig(), *, altitude_m=10.0, units="relative"):
-    """Diffuse sky radiance ``[..., L]`` for any array of ENU unit view directions ``[..., 3]``.
+def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: SkyConfig = SkyConfig(), *, altitude_m=10.0,
+             units="relative"):
+    """Diffuse sky radiance ``[..., L]`` for any array of ENU view directions ``[..., 3]``
+    (normalised here).
 
     Computed ray by ray (no interpolation from a map), in chunks of ``config.ray_batch_size`` rays.
     Same units and arguments as :func:`sky_map`.
     """
-    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, units)
-    views = checked_view_directions(view_directions, sun.dtype)
+    atmosphere, sun, altitude = check_inputs(atmosphere, sun_direction, altitude_m, config, units)
+    views = checked_views(view_directions, sun.dtype)
     return _radiance(atmosphere, sun, views, altitude, config, units)
-
-
-def checked_view_directions(view_directions, dtype):
-    """``view_directions`` as an array ``[..., 3]`` of ``dtype``; refuses other shapes and, when
-    the values are known (not traced), zero or non-finite vectors."""
-    views = jnp.asarray(view_directions, dtype=dtype)
-    if views.ndim < 1 or views.shape[-1] != 3:
-        raise ValueError(f"view_directions must have shape [..., 3], got {views.shape}")
-    views_value = concrete(view_directions)
-    if views_value is not None and views_value.size:
-        norms = np.linalg.norm(views_value, axis=-1)
-        if not np.all(np.isfinite(norms)) or np.any(norms < 1e-6):
-            raise ValueError("view_directions must be finite, non-zero vectors")
-    return views
 
 
 @eqx.filter_jit
 def _maps(atmosphere, sun, views, altitude, config):
-    atmosphere = checked(atmosphere)
-    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
-    table, multiple = precompute_tables(atmosphere, config)
-    return single_scattering_maps(atmosphere, table, sun, views, altitude, config, multiple)
+    tables = sky_tables_pure(atmosphere, config)
+    return gather(atmosphere, tables.transmittance, tables.method, sun, views, altitude, config)
 
 
-def scattering_maps(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0, view_directions=None) -> ScatteringMaps:
+def scattering_maps(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0,
+                    view_directions=None) -> ScatteringMaps:
     """Every intermediate map (density, illumination, phase, attenuation, scattering) on the map
-    grid of ``config`` or for ``view_directions [..., 3]``; see :class:`ScatteringMaps`."""
-    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
+    grid of ``config`` or for unit ``view_directions [..., 3]``; see :class:`ScatteringMaps`."""
+    atmosphere, sun, altitude = check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
     if view_directions is None:
         view_directions = map_directions(config, sun.dtype)[2]
-    return _maps(atmosphere, sun, jnp.asarray(view_directions, dtype=sun.dtype), altitude, config)
+    return _maps(atmosphere, sun, checked_views(view_directions, sun.dtype), altitude, config)
 
 
 @eqx.filter_jit
 def _sun_transmittance(atmosphere, sun, altitude, config):
-    atmosphere = checked(atmosphere)
-    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
-    return sun_transmittance_pure(atmosphere, sun, altitude, config)
-
-
-def sun_transmittance_pure(atmosphere, sun, altitude, config):
-    """Direct-beam transmittance ``[L]`` (pure; see :func:`sun_transmittance`)."""
-    samples = ray_samples(atmosphere, altitude, sun[2], config)
-    _, _, column = view_ray_columns(atmosphere, samples, config.species)
-    tau = column[..., -1, :] @ extinction_per_species(atmosphere, config.species)
-    if not config.has("shadow"):
-        return jnp.where(samples.hits_ground, 0.0, jnp.exp(-tau))
-    visible = sun_visible_fraction(atmosphere, jnp.minimum(altitude, atmosphere.top_altitude_m), sun[2])
-    return jnp.where(samples.hits_ground, 0.0, jnp.exp(-tau) * visible)
+    return direct_sun_transmittance(atmosphere, sun, altitude, config)
 
 
 def sun_transmittance(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0):
     """Transmittance of the direct solar beam to the viewer ``[L]`` [-], times the visible
     fraction of the sun's disk above the horizon (the direct beam, kept apart from the sky)."""
-    atmosphere, sun, altitude = _check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
+    atmosphere, sun, altitude = check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
     return _sun_transmittance(atmosphere, sun, altitude, config)
 
 
@@ -275,61 +212,36 @@ def sample_sky_map(sky: SkyMap, view_directions):
     return bottom * (1 - fr) + top * fr
 
 
-class SkyTables(eqx.Module):
-    """The tables of one atmosphere and configuration, computed once for many suns and views.
-
-    Every table is over altitude and sun zenith angle (and, for the exact orders, view zenith and
-    sun-view angles), never over one sun direction or viewer: :func:`sky_tables` builds them once
-    and :func:`radiance_from_tables` / :func:`sky_map_from_tables` then cost only the view rays
-    (for five exact orders the tables are 3.3 s of a 4.7 s call; README, "Scattering orders").
-    Differentiable like every other result (a pytree of arrays).
-
-    Fields:
-        atmosphere: the (checked) atmosphere the tables were computed for.
-        transmittance: the transmittance table.
-        multiple: the isotropic multiple-scattering table, the exact orders' tables, or None.
-        config: the configuration (static).
-    """
-
-    atmosphere: Atmosphere
-    transmittance: object
-    multiple: object
-    config: SkyConfig = eqx.field(static=True)
-
-
-@eqx.filter_jit
-def _sky_tables(atmosphere, config):
-    TRACE_COUNTS["sky_tables"] += 1
-    atmosphere = checked(atmosphere)
-    table, multiple = precompute_tables(atmosphere, config)
-    return SkyTables(atmosphere=atmosphere, transmittance=table, multiple=multiple, config=config)
+@counted
+def sky_tables_body(atmosphere, config):
+    return sky_tables_pure(atmosphere, config)
 
 
 def sky_tables(atmosphere: Atmosphere, config: SkyConfig = SkyConfig()) -> SkyTables:
     """Every table ``config`` needs for ``atmosphere`` (see :class:`SkyTables`)."""
     check_types(atmosphere, config, "relative")
-    return _sky_tables(canonical_atmosphere(atmosphere), config)
+    return _sky_tables(checked(canonical_atmosphere(atmosphere)), config)
 
 
-@eqx.filter_jit
-def _radiance_from_tables(tables, sun, views, altitude, units):
-    TRACE_COUNTS["radiance_from_tables"] += 1
-    altitude = eqx.error_if(altitude, (altitude < 0) | jnp.isnan(altitude), "altitude_m must be >= 0 [m]")
-    a = tables.atmosphere
-    return to_units(radiance_for_views(a, tables.transmittance, sun, views, altitude, tables.config, tables.multiple), a, units)
+@counted
+def radiance_from_tables_body(tables, sun, views, altitude, units):
+    return to_units(tables_radiance(tables, sun, views, altitude), tables.atmosphere, units)
 
 
 def _check_tables(tables, sun_direction, altitude_m, units):
     if not isinstance(tables, SkyTables):
         raise TypeError(f"tables must be a skyjax.SkyTables (from skyjax.sky_tables), got {type(tables).__name__}")
-    return _check_inputs(tables.atmosphere, sun_direction, altitude_m, tables.config, units)[1:]
+    if units not in UNITS:
+        raise ValueError(f"units must be one of {UNITS}, got {units!r}")
+    dtype = tables.atmosphere.bottom_radius_m.dtype
+    return checked_sun(sun_direction, dtype), checked_altitude(altitude_m, dtype)
 
 
 def radiance_from_tables(tables: SkyTables, sun_direction, view_directions, *, altitude_m=10.0, units="relative"):
     """:func:`radiance` from tables built once by :func:`sky_tables`: the same result (to float
     rounding) for any sun direction, views and viewer altitude, without recomputing the tables."""
     sun, altitude = _check_tables(tables, sun_direction, altitude_m, units)
-    views = checked_view_directions(view_directions, sun.dtype)
+    views = checked_views(view_directions, sun.dtype)
     return _radiance_from_tables(tables, sun, views, altitude, units)
 
 
@@ -340,3 +252,9 @@ def sky_map_from_tables(tables: SkyTables, sun_direction, *, altitude_m=10.0, un
     radiance = _radiance_from_tables(tables, sun, views, altitude, units)
     return SkyMap(radiance=radiance, elevation=elevation, azimuth=azimuth, wavelengths_nm=tables.atmosphere.wavelengths_nm,
                   sun_direction=sun, units=units)
+
+
+_sky_map = eqx.filter_jit(sky_map_body)
+_radiance = eqx.filter_jit(radiance_body)
+_sky_tables = eqx.filter_jit(sky_tables_body)
+_radiance_from_tables = eqx.filter_jit(radiance_from_tables_body)

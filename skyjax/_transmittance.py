@@ -11,6 +11,7 @@ Parametrisation (Bruneton 2017, "Precomputed atmospheric scattering: a new imple
 with ``H = sqrt(top^2 - R^2)`` and ``rho = sqrt(r^2 - R^2)``, ``x_r = rho / H`` and
 ``x_mu = (d - d_min) / (d_max - d_min)`` with ``d_min = top - r``, ``d_max = rho + H``; both are in
 [0, 1] and spread the table's resolution where transmittance varies fastest (near the horizon).
+:func:`uv_from_altitude_mu` is the coordinate map, :func:`altitude_mu_from_uv` its inverse.
 
 The table holds ``log(N_s + eps_s)`` rather than ``N_s``: columns of exponential profiles vary
 exponentially with altitude, so their logarithm interpolates linearly with far smaller error
@@ -24,10 +25,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._atmosphere import SPECIES, exponential_log_density, ozone_density, scale_heights
-from ._config import SkyConfig
-from ._geometry import distance_to_top
-from ._safe import loglinear_segment_integral, safe_divide, safe_sqrt
+from ._atmosphere import SPECIES, extinction_per_species, scale_heights
+from ._rays import column_to_top, distance_to_top, sun_visible_fraction
+from ._safe import safe_divide, safe_sqrt
 
 
 class TransmittanceTable(eqx.Module):
@@ -76,43 +76,17 @@ def altitude_mu_from_uv(atmosphere, x_r, x_mu):
     return altitude, jnp.clip(mu, -1.0, 1.0)
 
 
-def compute_column_to_top(atmosphere, altitude_m, mu, steps: int, species=SPECIES):
-    """Column densities ``[..., len(species)]`` [m] from (altitude, mu) to the top, by direct
-    quadrature, for the static ``species`` (default Rayleigh, aerosol, ozone).
-
-    ``steps`` segments with ``t_j = d (j / steps)^2`` (dense near the start, where an upward ray
-    sees its densest air). Exponential species use the log-linear rule (exact for a constant
-    vertical gradient), ozone the trapezoid rule.
-    """
-    R = atmosphere.bottom_radius_m
-    d = distance_to_top(atmosphere, altitude_m, mu)
-    u = jnp.linspace(0.0, 1.0, steps + 1, dtype=d.dtype)
-    t = d[..., None] * u * u  # [..., steps + 1]
-    r = (R + altitude_m)[..., None]
-    # h(t) = h + (r(t) - r), with r(t) - r = (2 r mu t + t^2) / (r(t) + r).
-    rise = (2.0 * r * mu[..., None] * t + t * t)
-    r_t = jnp.sqrt(r * r + rise)  # >= r_min^2 > 0 on the rays the table holds
-    h_t = jnp.maximum(altitude_m[..., None] + rise / (r_t + r), 0.0)
-    dt = jnp.diff(t, axis=-1)
-    columns = []
-    for scale in scale_heights(atmosphere, species):
-        log_rho = exponential_log_density(h_t, scale)
-        columns.append(jnp.sum(loglinear_segment_integral(log_rho[..., :-1], log_rho[..., 1:], dt), axis=-1))
-    if "ozone" in species:
-        rho_o = ozone_density(atmosphere, h_t)
-        columns.append(jnp.sum(0.5 * (rho_o[..., :-1] + rho_o[..., 1:]) * dt, axis=-1))
-    return jnp.stack(columns, axis=-1)
-
-
-def transmittance_table(atmosphere, config: SkyConfig) -> TransmittanceTable:
-    """Precompute the column-density table on the (x_r, x_mu) grid of ``config.transmittance_shape``."""
-    n_r, n_mu = config.transmittance_shape
+def transmittance_table(atmosphere, shape: tuple[int, int] = (64, 128), steps: int = 32,
+                        species: tuple[str, ...] = SPECIES) -> TransmittanceTable:
+    """Precompute the column-density table on the (x_r, x_mu) grid of ``shape`` (altitudes, zenith
+    cosines), each node's column by :func:`~skyjax._rays.column_to_top` with ``steps`` segments,
+    for the static ``species``."""
+    n_r, n_mu = shape
     dtype = atmosphere.bottom_radius_m.dtype
     x_r = jnp.linspace(0.0, 1.0, n_r, dtype=dtype)
     x_mu = jnp.linspace(0.0, 1.0, n_mu, dtype=dtype)
     altitude, mu = altitude_mu_from_uv(atmosphere, x_r[:, None], x_mu[None, :])
-    species = config.species
-    column = compute_column_to_top(atmosphere, altitude, mu, config.transmittance_steps, species)
+    column = column_to_top(atmosphere, altitude, mu, steps, species)
     epsilon = _column_epsilon(atmosphere, species)
     return TransmittanceTable(log_column=jnp.moveaxis(jnp.log(column + epsilon), -1, 0), epsilon_m=epsilon,
                               species=species)
@@ -148,3 +122,14 @@ def lookup_column_to_top(table: TransmittanceTable, atmosphere, altitude_m, mu):
 
     column = (1.0 - fv) * along_r(j0) + fv * along_r(j0 + 1)
     return jnp.maximum(column - table.epsilon_m, 0.0)
+
+
+def sun_illumination(atmosphere, table: TransmittanceTable, altitude_m, mu_s, shadow: bool = True):
+    """Optical depth to the sun ``[..., L]`` [-] and visible fraction of the sun ``[...]`` [-] at
+    points of altitude ``h`` and sun zenith cosine ``mu_s`` (for the table's species;
+    ``shadow=False``: 1 everywhere, the planet casting no shadow)."""
+    column = lookup_column_to_top(table, atmosphere, altitude_m, mu_s)
+    tau_sun = column @ extinction_per_species(atmosphere, table.species)
+    if not shadow:
+        return tau_sun, jnp.ones_like(mu_s)
+    return tau_sun, sun_visible_fraction(atmosphere, altitude_m, mu_s)

@@ -24,12 +24,12 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ._atmosphere import scattering_per_species
-from ._config import SkyConfig
+from ._integrator import direct_ground_irradiance, trace_rays
+from ._quadrature import fibonacci_directions
+from ._rays import Shells
 from ._safe import safe_sqrt
-from ._single import ground_irradiance, trace_rays
 from ._transmittance import TransmittanceTable
 
 
@@ -40,34 +40,27 @@ class MultipleScatteringTable(eqx.Module):
     psi: jax.Array
 
 
-def fibonacci_directions(count: int) -> np.ndarray:
-    """``count`` unit vectors ``[count, 3]`` spread evenly over the sphere (equal-area lattice)."""
-    i = np.arange(count) + 0.5
-    z = 1.0 - 2.0 * i / count
-    phi = np.pi * (1.0 + np.sqrt(5.0)) * i
-    rho = np.sqrt(1.0 - z * z)
-    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=-1)
-
-
-def isotropic_multiple_scattering_table(atmosphere, table: TransmittanceTable, config: SkyConfig) -> MultipleScatteringTable:
-    """Precompute :class:`MultipleScatteringTable` (``config.multiple_scattering_shape``,
-    ``config.multiple_scattering_directions`` rays per node through
-    ``config.multiple_scattering_shells`` shells)."""
-    n_h, n_mus = config.multiple_scattering_shape
+def isotropic_multiple_scattering_table(atmosphere, table: TransmittanceTable, shape: tuple[int, int], directions: int,
+                                         shells: Shells, species, ground: bool, shadow: bool) -> MultipleScatteringTable:
+    """Precompute :class:`MultipleScatteringTable` on ``shape`` (altitudes, sun zenith cosines),
+    with ``directions`` rays per node through ``shells``, for the static ``species`` (its
+    scatterers scatter), a Lambertian ground when ``ground`` and the planet's shadow when
+    ``shadow``."""
+    n_h, n_mus = shape
     dtype = atmosphere.bottom_radius_m.dtype
     x = jnp.linspace(0.0, 1.0, n_h, dtype=dtype)
     altitude = atmosphere.top_altitude_m * x * x
     mu_s = jnp.linspace(-1.0, 1.0, n_mus, dtype=dtype)
     sun = jnp.stack([jnp.sqrt(jnp.maximum(1.0 - mu_s * mu_s, 0.0)), jnp.zeros_like(mu_s), mu_s], axis=-1)
-    views = jnp.asarray(fibonacci_directions(config.multiple_scattering_directions), dtype=dtype)
-    ray_config = config.replace(shell_count=config.multiple_scattering_shells)
+    views = jnp.asarray(fibonacci_directions(directions), dtype=dtype)
+    scatterers = tuple(s for s in species if s != "ozone")
 
     def per_altitude(h):
-        rays = trace_rays(atmosphere, table, sun[:, None, :], views[None, :, :], h, ray_config)  # [n_mus, N]
-        beta = scattering_per_species(atmosphere, config.scatterers).T  # [L, n]
+        rays = trace_rays(atmosphere, table, sun[:, None, :], views[None, :, :], h, shells, species, shadow)  # [n_mus, N]
+        beta = scattering_per_species(atmosphere, scatterers).T  # [L, n]
         inscattered = jnp.sum(rays.sun_segments * beta, axis=(-3, -1)) / (4.0 * jnp.pi)  # [n_mus, N, L]
-        if config.has("ground"):
-            inscattered = inscattered + (atmosphere.ground_albedo / jnp.pi * ground_irradiance(rays)
+        if ground:
+            inscattered = inscattered + (atmosphere.ground_albedo / jnp.pi * direct_ground_irradiance(rays)
                                          * jnp.exp(-rays.tau_view[..., -1, :]))
         transfer = jnp.sum(rays.view_segments * beta, axis=(-3, -1))
         second = jnp.mean(inscattered, axis=-2)  # [n_mus, L]

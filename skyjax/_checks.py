@@ -1,0 +1,125 @@
+"""Validation rules, each written once and applied both ways.
+
+A :class:`Rule` names a parameter, says what its values must satisfy (a function written with
+``jnp`` that works on concrete and traced arrays alike) and how to say it. :func:`enforce`
+applies a list of rules: when every value is known (no tracer) it raises a ``ValueError`` that
+names the parameter, its valid range and the value, before any work; when a value is traced
+(inside a user's ``jax.jit``, or a fit) it attaches the same rule through ``eqx.error_if``, whose
+error message starts with the same sentence (``EQX_ON_ERROR=nan`` gives NaNs instead).
+
+The checks of the call arguments every entry point shares (viewer altitude, sun direction, view
+directions, scene distances) are here, so each exists once.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class Rule(NamedTuple):
+    """``name`` must satisfy ``valid(subject) -> bool array`` (``subject``: the value, or the
+    module whose field it is); ``requirement`` completes "``name`` must be ..."."""
+
+    name: str
+    valid: Callable
+    requirement: str
+
+
+def is_concrete(*values) -> bool:
+    """Whether every leaf of ``values`` is known (not a tracer)."""
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(values))
+
+
+def concrete(x):
+    """``x`` as a numpy array when its value is known (not traced), else None."""
+    return np.asarray(x) if is_concrete(x) else None
+
+
+def _describe(value) -> str:
+    value = np.asarray(value)
+    return str(value.tolist()) if value.size <= 8 else f"an array of shape {value.shape}"
+
+
+def enforce(rules, subject, value_of=None):
+    """``subject`` after applying ``rules``: a ``ValueError`` for the first broken rule when the
+    values are concrete, else the same rules as runtime errors on the traced values.
+
+    ``value_of(subject, name)``: the value a rule is about (default: ``subject`` itself, or its
+    field ``name`` when ``subject`` is an ``eqx.Module``); on traced values the checked value is
+    put back in its place.
+    """
+    module = isinstance(subject, eqx.Module)
+    if value_of is None:
+        def value_of(s, name):
+            return getattr(s, name) if module else s
+    if is_concrete(subject):
+        for rule in rules:
+            if not bool(np.all(np.asarray(rule.valid(subject)))):
+                raise ValueError(f"{rule.name} must be {rule.requirement}, got {_describe(value_of(subject, rule.name))}")
+        return subject
+    for rule in rules:
+        bad = jnp.logical_not(jnp.all(rule.valid(subject)))
+        message = f"{rule.name} must be {rule.requirement}"
+        if module:
+            checked = eqx.error_if(getattr(subject, rule.name), bad, message)
+            subject = eqx.tree_at(lambda m, name=rule.name: getattr(m, name), subject, checked)
+        else:
+            subject = eqx.error_if(subject, bad, message)
+    return subject
+
+
+def _finite(x):
+    return jnp.isfinite(x)
+
+
+ALTITUDE_RULES = (Rule("altitude_m", lambda h: _finite(h) & (h >= 0), "finite and >= 0 (above the ground) [m]"),)
+SUN_RULES = (Rule("sun_direction", lambda s: jnp.all(jnp.abs(jnp.linalg.norm(s, axis=-1) - 1.0) <= 1e-3),
+                  "a finite unit ENU vector (norm 1 within 1e-3; skyjax.sun_direction makes one)"),)
+VIEW_RULES = (Rule("view_directions", lambda v: jnp.all(_finite(v)) & jnp.all(jnp.linalg.norm(v, axis=-1) >= 1e-6),
+                   "finite, non-zero vectors"),)
+DISTANCE_RULES = (Rule("distances_m", lambda d: jnp.all(d >= 0), ">= 0 [m] (inf: to the end of the ray)"),)
+
+
+def checked_altitude(altitude_m, dtype):
+    """The viewer altitude as a scalar of ``dtype`` [m], >= 0."""
+    altitude = jnp.asarray(altitude_m, dtype=dtype)
+    if altitude.shape != ():
+        raise ValueError(f"altitude_m must be a scalar [m], got shape {altitude.shape}")
+    return enforce(ALTITUDE_RULES, altitude)
+
+
+def checked_sun(sun_direction, dtype):
+    """The sun direction as an ENU unit vector ``[3]`` of ``dtype``."""
+    sun = jnp.asarray(sun_direction, dtype=dtype)
+    if sun.shape != (3,):
+        raise ValueError(f"sun_direction must be an ENU vector of shape (3,), got shape {sun.shape}")
+    return enforce(SUN_RULES, sun)
+
+
+def checked_suns(sun_directions, dtype):
+    """Sun directions of a batch as ENU unit vectors ``[count >= 1, 3]`` of ``dtype``."""
+    suns = jnp.asarray(sun_directions, dtype=dtype)
+    if suns.ndim != 2 or suns.shape[1] != 3 or suns.shape[0] == 0:
+        raise ValueError(f"sun_directions must have shape [count >= 1, 3], got {suns.shape}")
+    return enforce((SUN_RULES[0]._replace(name="sun_directions"),), suns)
+
+
+def checked_views(view_directions, dtype):
+    """View directions as an array ``[..., 3]`` of ``dtype``: at least one, finite and non-zero
+    (normalised where they are used)."""
+    views = jnp.asarray(view_directions, dtype=dtype)
+    if views.ndim < 1 or views.shape[-1] != 3:
+        raise ValueError(f"view_directions must have shape [..., 3], got {views.shape}")
+    if views.size == 0:
+        raise ValueError(f"view_directions must hold at least one direction, got shape {views.shape}")
+    return enforce(VIEW_RULES, views)
+
+
+def checked_distances(distances_m, dtype):
+    """Distances along view rays [m], >= 0 (``inf``: to the end of the ray)."""
+    return enforce(DISTANCE_RULES, jnp.asarray(distances_m, dtype=dtype))

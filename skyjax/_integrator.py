@@ -1,0 +1,128 @@
+"""The ray integrator: sunlit segment integrals along rays, used by every table and view ray.
+
+For a ray with sample points ``P_i`` (:mod:`skyjax._rays`), the light a scatterer ``s`` sends
+toward the ray's start from the segment between ``P_i`` and ``P_{i+1}`` is, per unit solar
+irradiance and before its phase function and coefficient,
+
+    integral rho_s(t) T_sun(t) V(t) T_view(t) dt,
+
+with ``rho_s`` the relative density, ``T_sun`` and ``V`` the sunlight reaching ``t``
+(transmittance to the sun from the transmittance table, times the visible fraction of the sun's
+disk: 0 in the planet's shadow), ``T_view`` the transmittance back to the start. Between
+consecutive samples the integrand is a product of exponentials, ``exp(g_s)`` with
+``g_s = log rho_s - tau_sun - tau_view`` known in closed form at each sample, and each segment is
+integrated with ``log f`` linear in ``t`` (:func:`~skyjax._safe.loglinear_segment_integral`):
+exact for an exponential integrand, second order otherwise, never overflowing. The same with
+``T_sun V`` left out gives the segments of any other source (the higher orders).
+
+The single-scattering table, the source and radiance tables of every order, the isotropic
+multiple-scattering table, the view rays of every product and the aerial perspective all
+integrate here: :func:`trace_rays` (shell crossings from a start point) or :func:`integrate_samples`
+(any sample points), then :func:`direct_ground_irradiance`, :func:`source_segments` and
+:func:`ground_reflection` for the quantities their ends need.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ._atmosphere import extinction_per_species
+from ._rays import RaySamples, Shells, ray_samples, view_ray_columns
+from ._safe import loglinear_segment_integral
+from ._transmittance import TransmittanceTable, sun_illumination
+
+
+class RayIntegrals(eqx.Module):
+    """What every scattering order needs along a batch of rays ``[...]`` (``S`` samples).
+
+    Fields (``n`` scatterers, ``species`` of the computation): ``samples``; ``log_rho [..., S, n]``
+    and ``density [..., S, species]``; ``tau_view [..., S, L]`` (optical depth from the ray's
+    start); ``mu_s [..., S]`` (the sun's zenith cosine at each sample); ``tau_sun [..., S, L]`` and
+    ``visible [..., S]`` (illumination); ``sun_segments [..., S-1, L, n]``: per scatterer,
+    ``integral rho T_sun V T_view dt`` over each segment [m]; ``view_segments [..., S-1, L, n]``:
+    per scatterer, ``integral rho T_view dt`` [m].
+    """
+
+    samples: RaySamples
+    log_rho: jax.Array
+    density: jax.Array
+    tau_view: jax.Array
+    mu_s: jax.Array
+    tau_sun: jax.Array
+    visible: jax.Array
+    sun_segments: jax.Array
+    view_segments: jax.Array
+
+
+def integrate_samples(atmosphere, table: TransmittanceTable, samples: RaySamples, mu_s, species, shadow: bool) -> RayIntegrals:
+    """Densities, attenuation, illumination and segment integrals along rays of given sample
+    points ``samples [..., S]``, with the sun's zenith cosine ``mu_s [..., S]`` at each sample,
+    for the static ``species`` (``shadow``: the planet's shadow, see :func:`trace_rays`)."""
+    log_rho, density, column_view = view_ray_columns(atmosphere, samples, species)
+    dt = jnp.diff(samples.distance_m, axis=-1)[..., None, None]  # [..., S-1, 1, 1]
+    tau_view = column_view @ extinction_per_species(atmosphere, species)  # [..., S, L]
+    tau_sun, visible = sun_illumination(atmosphere, table, samples.altitude_m, mu_s, shadow)
+
+    # Log-linear segments of exp(g_s), g_s = log rho_s - tau_sun - tau_view (and without tau_sun).
+    g_view = log_rho[..., None, :] - tau_view[..., :, None]  # [..., S, L, n]
+    g_sun = g_view - tau_sun[..., :, None]
+    mean_visible = 0.5 * (visible[..., :-1] + visible[..., 1:])[..., None, None]
+    sun_segments = loglinear_segment_integral(g_sun[..., :-1, :, :], g_sun[..., 1:, :, :], dt) * mean_visible
+    view_segments = loglinear_segment_integral(g_view[..., :-1, :, :], g_view[..., 1:, :, :], dt)
+    return RayIntegrals(samples=samples, log_rho=log_rho, density=density, tau_view=tau_view, mu_s=mu_s,
+                        tau_sun=tau_sun, visible=visible, sun_segments=sun_segments, view_segments=view_segments)
+
+
+def sun_zenith_cosines(atmosphere, samples: RaySamples, start_altitude_m, mu_s0, nu):
+    """The sun's zenith cosine at each sample ``[..., S]`` of rays that start at altitude
+    ``start_altitude_m [...]`` where the sun's zenith cosine is ``mu_s0 [...]``, with ``nu [...]``
+    the cosine between ray and sun: ``mu_s = (r0 mu_s0 + t nu) / r``."""
+    R = atmosphere.bottom_radius_m
+    r0 = R + start_altitude_m[..., None]
+    return jnp.clip((r0 * mu_s0[..., None] + samples.distance_m * nu[..., None]) / (R + samples.altitude_m), -1.0, 1.0)
+
+
+def trace_rays(atmosphere, table: TransmittanceTable, sun_direction, view_directions, start_altitude_m, shells: Shells,
+               species, shadow: bool) -> RayIntegrals:
+    """Sample points (the crossings of ``shells``), densities, attenuation, illumination and
+    segment integrals of rays ``view_directions [..., 3]``.
+
+    ``sun_direction`` and ``start_altitude_m`` broadcast against the ray batch ``[...]`` (one sun
+    and start for all rays, or one per ray). ``species`` (static): the species of the
+    computation; ``shadow`` (static): the visible fraction of the sun's disk above each point's
+    horizon (False: every point sees the whole sun).
+    """
+    sun = jnp.asarray(sun_direction)
+    batch = jnp.broadcast_shapes(view_directions.shape[:-1], sun.shape[:-1], jnp.shape(start_altitude_m))
+    view_directions = jnp.broadcast_to(view_directions, batch + (3,))
+    mu = view_directions[..., 2]
+    nu = jnp.clip(jnp.sum(view_directions * sun, axis=-1), -1.0, 1.0)
+    mu_s0 = jnp.broadcast_to(sun[..., 2], mu.shape)
+    altitude = jnp.broadcast_to(jnp.asarray(start_altitude_m, dtype=mu.dtype), mu.shape)
+    samples = ray_samples(atmosphere, altitude, mu, shells)
+    mu_s = sun_zenith_cosines(atmosphere, samples, altitude, mu_s0, nu)
+    return integrate_samples(atmosphere, table, samples, mu_s, species, shadow)
+
+
+def direct_ground_irradiance(rays: RayIntegrals):
+    """Direct-sun irradiance on the ground at each ray's last sample ``[..., L]`` (per unit solar
+    irradiance; 0 for rays that do not end at the ground)."""
+    last = jnp.exp(-rays.tau_sun[..., -1, :]) * rays.visible[..., -1:] * jnp.maximum(rays.mu_s[..., -1:], 0.0)
+    return jnp.where(rays.samples.hits_ground[..., None], last, 0.0)
+
+
+def ground_reflection(rays: RayIntegrals, irradiance, ground_albedo):
+    """``T (albedo / pi) E`` ``[..., L]``: a Lambertian ground at the end of the rays that hit it,
+    lit by the irradiance ``irradiance [..., L]`` there, seen through the ray's transmittance."""
+    reflected = ground_albedo / jnp.pi * irradiance * jnp.exp(-rays.tau_view[..., -1, :])
+    return jnp.where(rays.samples.hits_ground[..., None], reflected, 0.0)
+
+
+def source_segments(rays: RayIntegrals, q, beta):
+    """``sum_s beta_s integral rho_s T_view q_s dt`` over each segment ``[..., S-1, L]`` from a
+    source at the samples ``q [..., S, L, n]`` (mean of each segment's ends times its closed-form
+    column) and the scattering coefficients ``beta [L, n]``."""
+    mean_q = 0.5 * (q[..., :-1, :, :] + q[..., 1:, :, :])
+    return jnp.sum(rays.view_segments * beta * mean_q, axis=-1)

@@ -1,0 +1,289 @@
+"""Scattering methods: how a sky computation treats the orders beyond the first.
+
+A method is a static, hashable value passed in the configuration
+(``SkyConfig(scattering=skyjax.ExactOrders(orders=5))``), in the manner of optimistix's solvers:
+it owns its fields, builds its own tables and supplies, at every sample point of a view ray, the
+light it adds to the exact single scattering. The view-ray gathering (:mod:`skyjax._gather`)
+calls the same three methods of every method and never asks which one it has:
+
+- ``tables(atmosphere, transmittance, config)``: the method's tables (a pytree, or None);
+- ``view_segments(atmosphere, tables, rays, views, sun, altitude, config)``: the light of orders
+  >= 2 scattered toward the viewer by each segment of the view rays ``[..., S-1, L]`` (or None);
+- ``ground_radiance(atmosphere, tables, rays, config)``: the light reflected toward the viewer by
+  a Lambertian ground where a ray ends there ``[..., L]`` (or None: a black ground).
+
+Methods:
+
+- :class:`SingleScattering`: order 1 only, over a black ground (the seed's first order).
+- :class:`IsotropicMultiple`: all orders >= 2 from an isotropic multiple-scattering table
+  summed as a geometric series (after Hillaire 2020; :mod:`skyjax._isotropic`).
+- :class:`ExactOrders`: orders 2..N exactly, each order's table feeding the next
+  (:mod:`skyjax._order_tables`); ``ExactOrders(orders=2)`` is the seed paper's second order
+  through ``n_omega`` sampling directions.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from ._atmosphere import scattering_per_species
+from ._direction_table import lookup_direction_table, lookup_sun_table
+from ._inscatter import inscattering_source
+from ._integrator import direct_ground_irradiance, ground_reflection, source_segments
+from ._isotropic import isotropic_multiple_scattering_table, lookup_multiple_scattering
+from ._order_tables import lookup_single_scattering, order_tables
+from ._quadrature import DIRECTION_SETS
+from ._rays import Shells, ray_zenith_cosines
+
+
+def _positive_int(owner: str, name: str, value, minimum: int = 1):
+    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+        raise ValueError(f"{owner}.{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _int_tuple(owner: str, name: str, value, length: int, minimum: int, meaning: str) -> tuple:
+    value = tuple(value) if isinstance(value, (tuple, list)) else value
+    if not isinstance(value, tuple) or len(value) != length:
+        raise ValueError(f"{owner}.{name} must be {length} integers ({meaning}), got {value!r}")
+    for n in value:
+        _positive_int(owner, name, n, minimum)
+    return value
+
+
+class ScatteringMethod(abc.ABC):
+    """The interface every scattering method implements (see the module docstring)."""
+
+    #: whether the method computes orders >= 2 (needs the ``"multiple"`` effect)
+    multiple: bool = True
+
+    @abc.abstractmethod
+    def tables(self, atmosphere, transmittance, config):
+        """The method's tables for ``atmosphere`` (a pytree of arrays, or None)."""
+
+    @abc.abstractmethod
+    def view_segments(self, atmosphere, tables, rays, views, sun, altitude, config):
+        """Light of orders >= 2 scattered toward the viewer by each segment ``[..., S-1, L]``."""
+
+    @abc.abstractmethod
+    def ground_radiance(self, atmosphere, tables, rays, config):
+        """Radiance reflected by the ground at the end of the rays that hit it ``[..., L]``."""
+
+    #: the highest scattering order computed, or None for all of them (a series summed to infinity)
+    highest_order: int | None = None
+
+    def truncated(self, orders: int) -> "ScatteringMethod":
+        """The method computing at most ``orders`` orders (``SingleScattering()`` for 1)."""
+        return self if orders >= 2 else SingleScattering()
+
+    def view_ray_batch(self, requested: int | None, count: int) -> int | None:
+        """View rays computed at once, from the configuration's ``requested`` chunk size."""
+        return requested
+
+    def aerial_segments(self, atmosphere, tables, rays, config):
+        """The method's light scattered toward the camera by each segment of a path ending at a
+        scene point ``[..., S-1, L]`` (for :func:`skyjax.aerial_perspective`), or None."""
+        return None
+
+    def supports_aerial_perspective(self) -> str | None:
+        """None if :func:`skyjax.aerial_perspective` can use this method, else the reason why not."""
+        return None
+
+    def to_dict(self) -> dict:
+        """The method's name and fields as plain Python values (file headers, JSON)."""
+        return {"method": type(self).__name__, **{f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}}
+
+
+def _plain(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+@dataclasses.dataclass(frozen=True)
+class SingleScattering(ScatteringMethod):
+    """Order 1 only, exact, over a black ground: fast, and 20-45 % too dark where multiply
+    scattered light matters (docs/accuracy.md)."""
+
+    multiple = False
+    highest_order = 1
+
+    def tables(self, atmosphere, transmittance, config):
+        return None
+
+    def view_segments(self, atmosphere, tables, rays, views, sun, altitude, config):
+        return None
+
+    def ground_radiance(self, atmosphere, tables, rays, config):
+        return None
+
+
+@dataclasses.dataclass(frozen=True)
+class IsotropicMultiple(ScatteringMethod):
+    """All orders >= 2 from an isotropic multiple-scattering table (after Hillaire 2020), with a
+    Lambertian ground of ``Atmosphere.ground_albedo``.
+
+    Fields:
+        table_shape: (altitudes, sun zenith cosines) of the table.
+        directions: rays per table node (a Fibonacci set).
+        shells: sampling shells of those rays.
+    """
+
+    table_shape: tuple[int, int] = (16, 16)
+    directions: int = 32
+    shells: int = 16
+
+    def __post_init__(self):
+        object.__setattr__(self, "table_shape", _int_tuple("IsotropicMultiple", "table_shape", self.table_shape, 2, 2,
+                                                           "altitudes, sun zenith cosines"))
+        _positive_int("IsotropicMultiple", "directions", self.directions, 2)
+        _positive_int("IsotropicMultiple", "shells", self.shells, 2)
+
+    def tables(self, atmosphere, transmittance, config):
+        shells = Shells(self.shells, config.shell_placement)
+        return isotropic_multiple_scattering_table(atmosphere, transmittance, self.table_shape, self.directions, shells,
+                                                   config.species, config.has("ground"), config.has("shadow"))
+
+    def _psi(self, atmosphere, tables, rays):
+        return lookup_multiple_scattering(tables, atmosphere, rays.samples.altitude_m, rays.mu_s)  # [..., S, L]
+
+    def view_segments(self, atmosphere, tables, rays, views, sun, altitude, config):
+        return self.aerial_segments(atmosphere, tables, rays, config)
+
+    def aerial_segments(self, atmosphere, tables, rays, config):
+        # The isotropic source sigma_s psi, psi the mean of each segment's ends.
+        psi = self._psi(atmosphere, tables, rays)
+        mean_psi = 0.5 * (psi[..., :-1, :] + psi[..., 1:, :])
+        beta = scattering_per_species(atmosphere, config.scatterers).T
+        return mean_psi * jnp.sum(rays.view_segments * beta, axis=-1)
+
+    def ground_radiance(self, atmosphere, tables, rays, config):
+        # A Lambertian ground seen at the end of the ray: (albedo / pi) (E_sun + E_sky), with the
+        # isotropic multiple-scattering radiance psi giving E_sky = pi psi at the ground.
+        psi = self._psi(atmosphere, tables, rays)
+        ground = direct_ground_irradiance(rays) / jnp.pi + jnp.where(rays.samples.hits_ground[..., None], psi[..., -1, :], 0.0)
+        return atmosphere.ground_albedo * ground * jnp.exp(-rays.tau_view[..., -1, :])
+
+
+SECOND_ORDER_SPECIES = ("rayleigh_mie", "rayleigh")
+
+
+@dataclasses.dataclass(frozen=True)
+class ExactOrders(ScatteringMethod):
+    """Scattering orders 2..``orders`` computed exactly, each order's tables feeding the next,
+    with a Lambertian ground of ``Atmosphere.ground_albedo`` (an order counts each scattering and
+    each ground reflection). ``ExactOrders(orders=2, n_omega=15)`` is the seed paper's second
+    order.
+
+    Fields:
+        orders: the highest order (>= 2).
+        n_omega: sampling directions of every gathered scattering.
+        direction_set: ``"fibonacci"`` (``n_omega`` equal-weight directions of a Fibonacci lattice,
+            turned from sample to sample along a view ray) or ``"gauss"`` (Gauss-Legendre in the
+            polar cosine about the view direction times uniform azimuths, the nearest ``2 k^2`` to
+            ``n_omega``).
+        table_shape: (altitudes, zenith cosines (even: half toward the ground), sun zenith
+            cosines, view-sun cosines) of every order's direction tables
+            (:mod:`skyjax._direction_table`).
+        shells: sampling shells of the rays that fill those tables.
+        species: ``"rayleigh_mie"`` (both scatter at every event after the first) or
+            ``"rayleigh"`` (only molecules, as in the paper's second order).
+        phase_normalization: divide each scatterer's phase function over the ``n_omega``
+            directions by its quadrature sum at every point, so that every gathered scattering
+            conserves energy whatever ``n_omega``. Without it a few directions can catch the
+            aerosol's forward peak (Henyey-Greenstein g = 0.8: up to 3 times the true integral at
+            15 directions) and the orders gain energy order after order in aerosol-dominated skies
+            (docs/planning.md); with it the phase's shape is still sampled by the directions.
+        ray_batch: view rays per chunk of the second order's lookups (bounds memory).
+    """
+
+    orders: int = 2
+    n_omega: int = 15
+    direction_set: str = "fibonacci"
+    table_shape: tuple[int, int, int, int] = (16, 32, 16, 8)
+    shells: int = 20
+    species: str = "rayleigh_mie"
+    phase_normalization: bool = False
+    ray_batch: int = 16
+
+    def __post_init__(self):
+        _positive_int("ExactOrders", "orders", self.orders, 2)
+        _positive_int("ExactOrders", "n_omega", self.n_omega, 1)
+        if self.direction_set not in DIRECTION_SETS:
+            raise ValueError(f"ExactOrders.direction_set must be one of {DIRECTION_SETS}, got {self.direction_set!r}")
+        shape = _int_tuple("ExactOrders", "table_shape", self.table_shape, 4, 2,
+                           "altitudes, zenith cosines, sun zenith cosines, view-sun cosines")
+        if shape[1] % 2 or shape[1] < 4:
+            raise ValueError(f"ExactOrders.table_shape[1] (zenith cosines) must be even and >= 4, got {shape!r}")
+        object.__setattr__(self, "table_shape", shape)
+        _positive_int("ExactOrders", "shells", self.shells, 2)
+        if self.species not in SECOND_ORDER_SPECIES:
+            raise ValueError(f"ExactOrders.species must be one of {SECOND_ORDER_SPECIES}, got {self.species!r}")
+        if not isinstance(self.phase_normalization, bool):
+            raise ValueError(f"ExactOrders.phase_normalization must be True or False, got {self.phase_normalization!r}")
+        _positive_int("ExactOrders", "ray_batch", self.ray_batch, 1)
+
+    @property
+    def highest_order(self) -> int:
+        return self.orders
+
+    def truncated(self, orders):
+        if orders < 2:
+            return SingleScattering()
+        return dataclasses.replace(self, orders=min(orders, self.orders))
+
+    @property
+    def rule(self) -> dict:
+        """The direction sum of every gathered scattering (keywords of
+        :func:`~skyjax._inscatter.inscattering_source`)."""
+        return dict(n_omega=self.n_omega, direction_set=self.direction_set, molecules_only=self.species == "rayleigh",
+                    phase_normalization=self.phase_normalization)
+
+    def tables(self, atmosphere, transmittance, config):
+        return order_tables(atmosphere, transmittance, orders=self.orders, shape=self.table_shape,
+                            shells=Shells(self.shells, config.shell_placement), species=config.species,
+                            ground=config.has("ground"), shadow=config.has("shadow"), rule=self.rule)
+
+    def view_ray_batch(self, requested, count):
+        # Each ray of the second order holds [samples, n_omega, 16 corners] lookups: fewer at once.
+        return min(requested or count, 256)
+
+    def view_segments(self, atmosphere, tables, rays, views, sun, altitude, config):
+        """Orders 2..N scattered toward the viewer by each segment ``[..., S-1, L]``: order 2
+        through the ``n_omega`` directions at every sample over the single-scattering table,
+        orders 3..N from one lookup of their summed source table."""
+        R = atmosphere.bottom_radius_m
+        sun = jnp.asarray(sun)
+        batch = rays.samples.distance_m.shape[:-1]
+        views = jnp.broadcast_to(views, batch + (3,))
+        nu = jnp.broadcast_to(jnp.clip(jnp.sum(views * sun, axis=-1), -1.0, 1.0)[..., None], rays.mu_s.shape)
+        h = rays.samples.altitude_m
+        r0 = R + jnp.broadcast_to(jnp.asarray(altitude, dtype=h.dtype), batch)[..., None]
+        mu_v = ray_zenith_cosines(rays.samples, views[..., 2], r0, R)  # view zenith cosine at each sample
+
+        def from_single(h_, mu, mu_s, nu_):
+            return lookup_single_scattering(tables.single, atmosphere, h_, mu, mu_s, nu_)
+
+        def second_order(args):
+            return inscattering_source(from_single, atmosphere, *args, scatterers=config.scatterers, per_sample=True,
+                                       **self.rule)
+
+        # The lookups are large ([rays, samples, directions, 16 corners]): do them in chunks of rays.
+        flat = [x.reshape(-1, x.shape[-1]) for x in (h, mu_v, rays.mu_s, nu)]
+        q = jax.lax.map(second_order, tuple(flat), batch_size=min(self.ray_batch, flat[0].shape[0]))
+        q = q.reshape(batch + q.shape[1:])  # [..., S, L, n]
+        if tables.source is not None:
+            q = q + lookup_direction_table(tables.source, atmosphere, h, mu_v, rays.mu_s, nu)
+        beta = scattering_per_species(atmosphere, config.scatterers).T
+        return source_segments(rays, q, beta)
+
+    def ground_radiance(self, atmosphere, tables, rays, config):
+        # The direct sun and orders 1..N-1 of the skylight, reflected once more.
+        direct = atmosphere.ground_albedo / jnp.pi * direct_ground_irradiance(rays) * jnp.exp(-rays.tau_view[..., -1, :])
+        diffuse = ground_reflection(rays, lookup_sun_table(tables.ground, rays.mu_s[..., -1]), atmosphere.ground_albedo)
+        return direct + diffuse
+
+    def supports_aerial_perspective(self):
+        return (f"aerial_perspective computes single scattering (plus the isotropic multiple-scattering term); "
+                f"ExactOrders(orders={self.orders}) is refused: use SingleScattering() or IsotropicMultiple()")

@@ -1,0 +1,203 @@
+"""The tables of scattering orders 2..N, each order's table feeding the next, with a Lambertian
+ground.
+
+An order counts every scattering event and every ground reflection (as the Monte Carlo reference
+does). Write ``I_k(x, omega)`` for the order-``k`` radiance arriving at a point ``x`` from the
+direction ``omega`` (the radiance seen looking along ``omega``), per unit solar irradiance, and
+``E_k`` for the irradiance it gives a horizontal ground (``E_0`` is the direct sun). Then
+
+    q_k,s(x, v) = sum_j w_j P_s(omega_j . v) I_{k-1}(x, omega_j)          (the seed's n_omega sum)
+    I_k(x, v)   = integral T(x, x + t v) sum_s beta_s rho_s q_k,s(x + t v, v) dt
+                  + T(x, ground) (albedo / pi) E_{k-1}(ground)             (if the ray hits it)
+    E_k(mu_s)   = integral over the upper hemisphere of I_k(ground, omega) cos(zenith) d omega
+
+``I_1`` is the phase-less single-scattering table (:class:`SingleScatteringTable`: single
+scattering by each scatterer without its phase function, which is applied at the lookup so that
+the aerosol's forward peak is exact, plus the direct sun reflected by the ground). Every ``q_k``
+and ``I_k`` is a direction table (:mod:`skyjax._direction_table`); ``E_k`` a table over the sun
+zenith cosine at the ground. Orders 3 to N are a ``lax.scan`` over one order's step, so compile
+time does not grow with N. This is the scheme of Bruneton and Neyret 2008 ("Precomputed
+atmospheric scattering", EGSR), with the seed's direction sum (:mod:`skyjax._inscatter`) for the
+gathering step.
+
+``rule`` below is the keyword arguments of :func:`~skyjax._inscatter.inscattering_source` that
+set the direction sum (``n_omega``, ``direction_set``, ``molecules_only``, ``phase_normalization``).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ._atmosphere import scattering_per_species
+from ._direction_table import (
+    lookup_direction_table,
+    lookup_sun_table,
+    node_directions,
+    table_altitudes,
+    table_sun_cosines,
+)
+from ._inscatter import inscattering_source
+from ._integrator import direct_ground_irradiance, ground_reflection, source_segments, trace_rays
+from ._phase import species_phases
+from ._quadrature import cosine_hemisphere_rule
+from ._rays import Shells, ray_zenith_cosines
+from ._safe import safe_sqrt
+from ._transmittance import TransmittanceTable
+
+
+class SingleScatteringTable(eqx.Module):
+    """Phase-less order-1 light ``[n_h, n_mu, n_mus, n_nu, L, C]`` [1/sr x sr = -]: single
+    scattering by each of the static ``scatterers`` (Rayleigh, aerosol; by default both) without
+    its phase function, then, when ``ground`` (static) is True, the direct sun reflected by a
+    Lambertian ground (``albedo / pi E_sun T``, isotropic: its "phase" is 1)."""
+
+    phaseless: jax.Array
+    scatterers: tuple = eqx.field(static=True, default=("rayleigh", "aerosol"))
+    ground: bool = eqx.field(static=True, default=True)
+
+
+class OrderTables(eqx.Module):
+    """What view rays need for orders 2..N.
+
+    Fields:
+        single: order-1 light (:class:`SingleScatteringTable`), read by the second order's
+            ``n_omega`` directions.
+        source: ``sum_{k=3}^{N} q_k`` ``[n_h, n_mu, n_mus, n_nu, L, n]`` [1/sr], per scatterer
+            with its phase toward the direction applied (None when N = 2).
+        ground: ``E_1 + ... + E_{N-1}`` ``[n_mus, L]``: diffuse irradiance of the ground per unit
+            solar irradiance, over the sun zenith cosines of the tables (None for a black ground,
+            which needs no irradiance tables).
+    """
+
+    single: SingleScatteringTable
+    source: jax.Array | None
+    ground: jax.Array | None
+
+
+def single_scattering_table(atmosphere, table: TransmittanceTable, shape, shells: Shells, species, ground: bool,
+                            shadow: bool) -> SingleScatteringTable:
+    """Precompute :class:`SingleScatteringTable` on the direction-table ``shape``, each node's ray
+    through ``shells``."""
+    scatterers = tuple(s for s in species if s != "ozone")
+    beta = scattering_per_species(atmosphere, scatterers).T  # [L, n]
+
+    def per_altitude(h):
+        view, sun = node_directions(atmosphere, h, shape)
+        rays = trace_rays(atmosphere, table, sun, view, h, shells, species, shadow)  # [n_mu, n_mus, n_nu]
+        scattered = jnp.sum(rays.sun_segments, axis=-3) * beta  # [n_mu, n_mus, n_nu, L, n]
+        if not ground:
+            return scattered
+        reflected = atmosphere.ground_albedo / jnp.pi * direct_ground_irradiance(rays) * jnp.exp(-rays.tau_view[..., -1, :])
+        return jnp.concatenate([scattered, reflected[..., None]], axis=-1)
+
+    return SingleScatteringTable(phaseless=jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0])),
+                                 scatterers=scatterers, ground=ground)
+
+
+def lookup_single_scattering(sst: SingleScatteringTable, atmosphere, altitude_m, mu, mu_s, nu):
+    """Order-1 radiance ``[..., L]`` arriving at altitude ``h`` from a direction of zenith cosine
+    ``mu`` (sun zenith cosine ``mu_s``, cosine ``nu`` to the sun), phase functions applied."""
+    total = lookup_direction_table(sst.phaseless, atmosphere, altitude_m, mu, mu_s, nu)  # [..., L, C]
+    phases = species_phases(atmosphere, nu, sst.scatterers)
+    if sst.ground:
+        phases = jnp.concatenate([phases, jnp.ones_like(nu)[..., None]], axis=-1)
+    return jnp.sum(total * phases[..., None, :], axis=-1)
+
+
+def ground_irradiance_table(incoming, atmosphere, n_mus):
+    """``E(mu_s)`` ``[n_mus, L]``: the irradiance of a horizontal ground from the radiance
+    ``incoming(h, mu, mu_s, nu) -> [..., L]``, over the tables' sun zenith cosines."""
+    dtype = atmosphere.bottom_radius_m.dtype
+    dirs, weights = (jnp.asarray(a, dtype) for a in cosine_hemisphere_rule())
+    mu_s = table_sun_cosines(n_mus, dtype)[:, None]
+    sin_s = safe_sqrt((1.0 - mu_s) * (1.0 + mu_s))
+    nu = jnp.clip(dirs[:, 2] * mu_s + dirs[:, 0] * sin_s, -1.0, 1.0)  # [n_mus, n]
+    shape = nu.shape
+    radiance = incoming(jnp.zeros(shape, dtype), jnp.broadcast_to(dirs[:, 2], shape), jnp.broadcast_to(mu_s, shape), nu)
+    return jnp.einsum("mnl,n->ml", radiance, weights)
+
+
+def source_table(incoming, atmosphere, shape, scatterers, rule: dict):
+    """``q_k`` ``[n_h, n_mu, n_mus, n_nu, L, n]`` on the table nodes from the radiance arriving
+    there, ``incoming(h, mu, mu_s, nu) -> [..., L]`` (the seed's ``n_omega`` sum)."""
+
+    def per_altitude(h):
+        view, sun = node_directions(atmosphere, h, shape)
+        nu = jnp.clip(jnp.sum(view * sun, axis=-1), -1.0, 1.0)
+        h_nodes = jnp.broadcast_to(h, nu.shape)
+        return inscattering_source(incoming, atmosphere, h_nodes, view[..., 2], sun[..., 2], nu, scatterers=scatterers,
+                                   **rule)
+
+    return jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0]))
+
+
+def radiance_table(source, ground, atmosphere, table: TransmittanceTable, shape, shells: Shells, species, shadow: bool):
+    """``I_k`` ``[n_h, n_mu, n_mus, n_nu, L]`` on the table nodes: ``source = q_k`` integrated along
+    each node's ray, plus the ground's reflection of ``ground = E_{k-1}`` ``[n_mus, L]`` (None: a
+    black ground)."""
+    scatterers = tuple(s for s in species if s != "ozone")
+    beta = scattering_per_species(atmosphere, scatterers).T  # [L, n]
+    R = atmosphere.bottom_radius_m
+
+    def per_altitude(h):
+        view, sun = node_directions(atmosphere, h, shape)
+        rays = trace_rays(atmosphere, table, sun, view, h, shells, species, shadow)  # [n_mu, n_mus, n_nu]
+        q = lookup_direction_table(source, atmosphere, rays.samples.altitude_m,
+                                   ray_zenith_cosines(rays.samples, view[..., 2], R + h, R), rays.mu_s,
+                                   jnp.broadcast_to(jnp.sum(view * sun, axis=-1)[..., None], rays.mu_s.shape))
+        along = jnp.sum(source_segments(rays, q, beta), axis=-2)
+        if ground is None:
+            return along
+        irradiance = lookup_sun_table(ground, rays.mu_s[..., -1])
+        return along + ground_reflection(rays, irradiance, atmosphere.ground_albedo)
+
+    return jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0]))
+
+
+def order_tables(atmosphere, table: TransmittanceTable, *, orders: int, shape, shells: Shells, species, ground: bool,
+                 shadow: bool, rule: dict) -> OrderTables:
+    """Precompute :class:`OrderTables` for ``orders >= 2`` on the direction-table ``shape``, the
+    table rays through ``shells``, the direction sum set by ``rule``."""
+    n_mus = shape[2]
+    scatterers = tuple(s for s in species if s != "ozone")
+    single = single_scattering_table(atmosphere, table, shape, shells, species, ground, shadow)
+
+    def from_single(h, mu, mu_s, nu):
+        return lookup_single_scattering(single, atmosphere, h, mu, mu_s, nu)
+
+    def irradiance(incoming):
+        # A black ground reflects nothing: no irradiance tables at all.
+        return ground_irradiance_table(incoming, atmosphere, n_mus) if ground else None
+
+    e1 = irradiance(from_single)
+    if orders == 2:
+        return OrderTables(single=single, source=None, ground=e1)
+
+    def table_lookup(values):
+        return lambda h, mu, mu_s, nu: lookup_direction_table(values, atmosphere, h, mu, mu_s, nu)
+
+    def add(a, b):
+        return None if a is None else a + b
+
+    def next_order(i_prev, e_prev):
+        q = source_table(table_lookup(i_prev), atmosphere, shape, scatterers, rule)
+        i_next = radiance_table(q, e_prev, atmosphere, table, shape, shells, species, shadow)
+        return q, i_next, irradiance(table_lookup(i_next))
+
+    # Order 2's table (feeds order 3), then orders 3..N-1 as a scan, then q_N.
+    q2 = source_table(from_single, atmosphere, shape, scatterers, rule)
+    i_prev = radiance_table(q2, e1, atmosphere, table, shape, shells, species, shadow)
+    e_prev = irradiance(table_lookup(i_prev))
+
+    def step(carry, _):
+        i_prev, e_prev, q_sum, e_sum = carry
+        q, i_next, e_next = next_order(i_prev, e_prev)
+        return (i_next, e_next, q_sum + q, add(e_sum, e_next)), None
+
+    q_sum = jnp.zeros(q2.shape, q2.dtype)
+    (i_prev, e_prev, q_sum, e_sum), _ = jax.lax.scan(step, (i_prev, e_prev, q_sum, add(e1, e_prev)), None,
+                                                     length=orders - 3)
+    q_sum = q_sum + source_table(table_lookup(i_prev), atmosphere, shape, scatterers, rule)
+    return OrderTables(single=single, source=q_sum, ground=e_sum)
