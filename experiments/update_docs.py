@@ -1,13 +1,27 @@
-"""Rewrite the README's speed, planner and resolution tables from experiments/results/*.json and the
-planner's model (run after the benchmarks)."""
+"""Rewrite the measured tables of the docs pages from experiments/results/*.json and the planner's
+model (run after the benchmarks).
+
+Each table sits between a pair of markers, ``<!-- name -->`` and ``<!-- /name -->``, in one page:
+
+- docs/speed.md: ``bench_single``, ``bench_orders``, ``bench_jit``
+- docs/accuracy.md: ``resolution``
+- docs/planning.md: ``planner`` (needs ``import skyjax``: the planner's model and its predictions; if
+  that import or the planner fails, the block is left as it is and a warning is printed)
+
+Only files under docs/ are written: never README.md, never skyjax/. A missing marker is an error.
+
+    python experiments/update_docs.py
+"""
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-README = os.path.join(HERE, "..", "README.md")
+ROOT = os.path.dirname(HERE)
+DOCS = os.path.join(ROOT, "docs")
 
 
 def _load(name):
@@ -93,6 +107,8 @@ PLAN_SCENES = [
 
 
 def planner_section():
+    if ROOT not in sys.path:  # this checkout's skyjax (and its planner_model.json), not another one
+        sys.path.insert(0, ROOT)
     import skyjax
 
     scenes = [(label, skyjax.Scene(**kw)) for label, kw in PLAN_SCENES]
@@ -157,26 +173,56 @@ def resolution_section():
     return "\n".join(out) + "\n"
 
 
-def replace_between(text, start, end, new):
+# page (under docs/) -> [(marker, function returning the block's text)]
+PAGES = {
+    "speed.md": [("bench_single", single_table), ("bench_orders", orders_table), ("bench_jit", jit_section)],
+    "accuracy.md": [("resolution", resolution_section)],
+    "planning.md": [("planner", planner_section)],
+}
+OPTIONAL = {"planner"}  # left as it is (with a warning) when it cannot be generated
+
+
+def replace_between(text, name, new, page):
+    start, end = f"<!-- {name} -->\n", f"<!-- /{name} -->"
+    if text.count(start) != 1 or text.count(end) != 1:
+        raise SystemExit(f"update_docs: docs/{page} needs exactly one {start.strip()} ... {end} pair")
     i = text.index(start) + len(start)
     j = text.index(end, i)
     return text[:i] + new + text[j:]
 
 
+def page_path(page):
+    """The page's path, refused unless it lies in docs/ (never README.md, never skyjax/)."""
+    path = os.path.realpath(os.path.join(DOCS, page))
+    if os.path.dirname(path) != os.path.realpath(DOCS):
+        raise SystemExit(f"update_docs: refusing to write {path}: only docs/ pages are written")
+    return path
+
+
 def main():
-    with open(README) as f:
-        text = f.read()
-    text = replace_between(text, "<!-- bench_single -->\n", "<!-- /bench_single -->", single_table())
-    text = replace_between(text, "<!-- bench_jit -->\n", "<!-- /bench_jit -->", jit_section())
-    if "<!-- bench_orders -->" in text:
-        text = replace_between(text, "<!-- bench_orders -->\n", "<!-- /bench_orders -->", orders_table())
-    if "<!-- planner -->" in text:
-        text = replace_between(text, "<!-- planner -->\n", "<!-- /planner -->", planner_section())
-    if "<!-- resolution -->" in text:
-        text = replace_between(text, "<!-- resolution -->\n", "<!-- /resolution -->", resolution_section())
-    with open(README + ".tmp", "w") as f:
-        f.write(text)
-    os.replace(README + ".tmp", README)
+    for page, blocks in PAGES.items():
+        path = page_path(page)
+        with open(path) as f:
+            text = f.read()
+        new_text = text
+        for name, fn in blocks:
+            try:
+                block = fn()
+            except Exception as e:  # noqa: BLE001 - only the optional planner block
+                if name not in OPTIONAL:
+                    raise
+                print(f"update_docs: warning: {name} block of docs/{page} left unchanged ({type(e).__name__}: {e})",
+                      file=sys.stderr)
+                replace_between(new_text, name, "", page)  # still check its markers
+                continue
+            new_text = replace_between(new_text, name, block, page)
+        if new_text != text:
+            with open(path + ".tmp", "w") as f:
+                f.write(new_text)
+            os.replace(path + ".tmp", path)
+            print(f"update_docs: wrote docs/{page}")
+        else:
+            print(f"update_docs: docs/{page} unchanged")
 
 
 if __name__ == "__main__":
