@@ -5,6 +5,7 @@ Each table sits between a pair of markers, ``<!-- name -->`` and ``<!-- /name --
 
 - docs/speed.md: ``bench_single``, ``bench_orders``, ``bench_jit``
 - docs/accuracy.md: ``resolution``
+- docs/effects.md: ``bench_effects`` (the table of ``experiments/bench_effects.py --table``)
 - docs/planning.md: ``planner`` (needs ``import skyjax``: the planner's model and its predictions; if
   that import or the planner fails, the block is left as it is and a warning is printed)
 
@@ -94,6 +95,19 @@ def orders_table():
     return "\n".join(out) + "\n"
 
 
+def effects_table():
+    """The same table as ``experiments/bench_effects.py --table`` (without importing skyjax)."""
+    rows = _load("bench_effects.json")["results"]
+    out = ["| scene | effect off | flops vs all | steady vs all | compile [s] (all) | median rel. change | "
+           "95th pct rel. change | median ΔE | max ΔE |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['scene']} | {r['effect_off']} | {r['flops'] / r['flops_full']:.2f} | "
+                   f"{r['steady_median_s'] / r['steady_median_s_full']:.2f} | {r['compile_s']:.1f} ({r['compile_s_full']:.1f}) | "
+                   f"{r['relative_change_median']:.2g} | {r['relative_change_p95']:.2g} | {r['delta_e_median']:.2g} | "
+                   f"{r['delta_e_max']:.2g} |")
+    return "\n".join(out) + "\n"
+
+
 def _pct(x):
     return f"{100 * x:.2g} %" if x < 0.995 else f"{100 * x:.0f} %"
 
@@ -177,6 +191,7 @@ def resolution_section():
 PAGES = {
     "speed.md": [("bench_single", single_table), ("bench_orders", orders_table), ("bench_jit", jit_section)],
     "accuracy.md": [("resolution", resolution_section)],
+    "effects.md": [("bench_effects", effects_table)],
     "planning.md": [("planner", planner_section)],
 }
 OPTIONAL = {"planner"}  # left as it is (with a warning) when it cannot be generated
