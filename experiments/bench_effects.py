@@ -76,7 +76,7 @@ def changes(full, pruned):
 
 
 def markdown_table(path=os.path.join(HERE, "results", "bench_effects.json")) -> str:
-    """The README's "Effects" table from the results file."""
+    """The table of docs/effects.md from the results file."""
     import json
 
     with open(path) as f:
@@ -94,7 +94,7 @@ def markdown_table(path=os.path.join(HERE, "results", "bench_effects.json")) -> 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--table", action="store_true", help="print the README table from the results and exit")
+    parser.add_argument("--table", action="store_true", help="print the docs/effects.md table from the results and exit")
     args = parser.parse_args()
     if args.table:
         print(markdown_table())

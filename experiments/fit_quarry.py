@@ -8,7 +8,7 @@ at azimuth 0 on the left edge and run clockwise, so the sun's azimuth in that fr
 Fit: aerosol density, Mie g and the sun's elevation (a check of the elevation measured in the
 image; the ground albedo stays at the sand's 0.3: with the ground masked it reaches the sky only
 through multiple scattering and was driven to 0 by the misfit; the aerosol scale height stays at 1200 m:
-from the ground it is degenerate with the density, see the README's Fitting section, and a fit of
+from the ground it is degenerate with the density, see docs/fitting.md, and a fit of
 both crawls along that valley for more than 64 steps), on the image averaged to 128 x 256 (4 x 4
 blocks), with the ground and the terrain on the horizon masked (elevation < 5 deg), the sun's disk
 and flare masked (within 5 deg of the sun), the unknown exposure and white balance eliminated

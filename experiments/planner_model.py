@@ -6,7 +6,8 @@ it reads, and writes it to ``skyjax/data/planner_model.json``:
 
 - errors: each candidate (float32 unless named float64) against the float64 reference
   configuration (``SkyConfig.preset("reference")``: orders 6, n_omega 64, 100 shells, fine
-  transmittance table; validated against DISORT and Monte Carlo, README "Multiple scattering") on
+  transmittance table; validated against DISORT and Monte Carlo, docs/accuracy.md "Validation against
+  DISORT and Monte Carlo") on
   every scene of the grid: sun elevation x aerosol density x viewer altitude, Earth's sky with
   300 DU of ozone and a ground albedo of 0.3 (the largest albedo the model covers: more ground
   light means more multiple scattering, the larger error of every truncated treatment). Per
