@@ -4,9 +4,9 @@ Scenes: clear noon (sun 60 deg), low sun (5 deg), hazy (``Atmosphere.hazy()``, s
 at 10 m; the 16 x 32 sky map's view directions (``SkyConfig(map_shape=(16, 32))``, passed to
 :func:`skyjax.radiance` so every configuration sees the same views); 680, 550 and 440 nm.
 
-Reference: float64, ``orders=6, n_omega=64, shell_count=100``, transmittance table 128 x 256 with
-128 steps; its own convergence is measured against one step finer (``orders=7, n_omega=96,
-shell_count=150``) on the same scenes.
+Reference: float64, ``ExactOrders(orders=6, n_omega=64)``, ``shell_count=100``, transmittance table
+128 x 256 with 128 steps; its own convergence is measured against one step finer
+(``ExactOrders(orders=7, n_omega=96)``, ``shell_count=150``) on the same scenes.
 
 Candidates (float32): single scattering and the isotropic table over shell counts and placements,
 exact orders 2, 3 and 5 over ``n_omega``, the two direction sets. Each is timed with
@@ -16,7 +16,7 @@ relative radiance error (median, 95th percentile, max) and CIELAB Delta E76 of t
 XYZ of the absolute spectral radiance, both images scaled by the reference's largest luminance as
 white, D65).
 
-Also the seed paper's section 4 study for the second order (``orders=2``): error against
+Also the seed paper's section 4 study for the second order (``ExactOrders(orders=2)``): error against
 ``n_omega`` with 36 as the reference and against the shell count with 100 as the reference.
 
     python experiments/accuracy_vs_time.py [--quick]
@@ -26,6 +26,7 @@ Also the seed paper's section 4 study for the second order (``orders=2``): error
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import sys
@@ -55,15 +56,22 @@ WAVELENGTHS = (680.0, 550.0, 440.0)
 ALTITUDE_M = 10.0
 VIEW_CONFIG = skyjax.SkyConfig(map_shape=(16, 32))
 SCENES = [("clear noon", "earth", 60.0), ("low sun", "earth", 5.0), ("hazy", "hazy", 30.0)]
-REFERENCE = skyjax.SkyConfig(orders=6, n_omega=64, shell_count=100, transmittance_shape=(128, 256),
-                             transmittance_steps=128)
+REFERENCE = skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=6, n_omega=64), shell_count=100,
+                             transmittance_shape=(128, 256), transmittance_steps=128)
 # One step finer; smaller ray batches bound its memory (they do not change the result).
-FINER = REFERENCE.replace(orders=7, n_omega=96, shell_count=150, ray_batch_size=64)
+FINER = REFERENCE.replace(scattering=dataclasses.replace(REFERENCE.scattering, orders=7, n_omega=96), shell_count=150,
+                          ray_batch_size=64)
 D65_WHITE = np.array([0.95047, 1.0, 1.08883])
 
 
 def atmosphere(kind):
     return getattr(skyjax.Atmosphere, kind)(WAVELENGTHS)
+
+
+def exact(orders, n_omega, **changes):
+    """A configuration of exact orders 1..``orders`` with ``n_omega`` directions (``changes``:
+    other SkyConfig fields)."""
+    return skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=orders, n_omega=n_omega), **changes)
 
 
 def candidates(quick=False):
@@ -77,21 +85,21 @@ def candidates(quick=False):
     for placement in ("quadratic", "uniform"):
         for n in shells:
             out.append((f"isotropic, {n} shells {placement}", "isotropic",
-                        skyjax.SkyConfig(shell_count=n, shell_placement=placement, multiple_scattering="isotropic")))
+                        skyjax.SkyConfig(shell_count=n, shell_placement=placement, scattering=skyjax.IsotropicMultiple())))
     if quick:
-        out.append(("orders 2, n_omega 6", "orders 2", skyjax.SkyConfig(orders=2, n_omega=6)))
+        out.append(("orders 2, n_omega 6", "orders 2", exact(2, 6)))
         return out
     # Orders 2 (also the paper's study: n_omega 6/15/36 at 40 shells, shells 10..100 at n_omega 15).
     for n in (10, 20, 40, 80, 100):
-        out.append((f"orders 2, n_omega 15, {n} shells", "orders 2", skyjax.SkyConfig(orders=2, n_omega=15, shell_count=n)))
+        out.append((f"orders 2, n_omega 15, {n} shells", "orders 2", exact(2, 15, shell_count=n)))
     for n in (6, 36):
-        out.append((f"orders 2, n_omega {n}", "orders 2", skyjax.SkyConfig(orders=2, n_omega=n)))
+        out.append((f"orders 2, n_omega {n}", "orders 2", exact(2, n)))
     for direction_set in ("fibonacci", "gauss"):
         out.append((f"orders 2, n_omega 32 {direction_set}", "orders 2",
-                    skyjax.SkyConfig(orders=2, n_omega=32, direction_set=direction_set)))
+                    skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=2, n_omega=32, direction_set=direction_set))))
     for n in (6, 15, 36):
-        out.append((f"orders 3, n_omega {n}", "orders 3", skyjax.SkyConfig(orders=3, n_omega=n)))
-    out.append(("orders 5, n_omega 15", "orders 5", skyjax.SkyConfig(orders=5, n_omega=15)))
+        out.append((f"orders 3, n_omega {n}", "orders 3", exact(3, n)))
+    out.append(("orders 5, n_omega 15", "orders 5", exact(5, 15)))
     # Order 1 at 100 shells: the first order the paper's shell study subtracts.
     out.append(("single, 100 shells quadratic", "single", skyjax.SkyConfig(shell_count=100)))
     return out
@@ -121,7 +129,7 @@ def compute_references(quick=False):
     out = {}
     pairs = (("reference", REFERENCE), ("finer", FINER))
     if quick:  # a cheap stand-in, only to test the script
-        pairs = (("reference", skyjax.SkyConfig(orders=2, n_omega=15)), ("finer", skyjax.SkyConfig(orders=2, n_omega=36)))
+        pairs = (("reference", exact(2, 15)), ("finer", exact(2, 36)))
     with jax.enable_x64(True):
         _, _, views = map_directions(VIEW_CONFIG, jnp.float64)
         for label, config in pairs:
@@ -172,7 +180,7 @@ def knees(series):
 
 
 def paper_study(rows, radiance):
-    """Second order (orders=2): error against n_omega (36 = reference) and shells (100 = reference)."""
+    """Second order (ExactOrders(orders=2)): error against n_omega (36 = reference) and shells (100 = reference)."""
     by_name = {r["name"]: r for r in rows}
     study = {}
 

@@ -48,8 +48,7 @@ SCENES = [
 def base_config(orbit: bool) -> skyjax.SkyConfig:
     """A small but complete configuration: isotropic multiple scattering with a ground."""
     return skyjax.SkyConfig(map_shape=(16, 32), shell_count=20, transmittance_shape=(32, 64),
-                            multiple_scattering="isotropic", multiple_scattering_shape=(16, 16),
-                            multiple_scattering_directions=32, multiple_scattering_shells=16,
+                            scattering=skyjax.IsotropicMultiple(table_shape=(16, 16), directions=32, shells=16),
                             elevation_range_deg=(-90.0, 90.0) if orbit else (0.0, 90.0))
 
 

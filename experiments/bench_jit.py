@@ -30,7 +30,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _bench import environment, time_jitted, write_json  # noqa: E402
 
 import skyjax  # noqa: E402
-from skyjax._sky import TRACE_COUNTS  # noqa: E402
+from skyjax._sky import sky_map_body  # noqa: E402
 
 RESULTS = os.path.join(os.path.dirname(__file__), "results", "bench_jit.json")
 SEED = skyjax.SkyConfig()  # 32 x 60, 40 shells
@@ -117,21 +117,22 @@ def main(quick: bool = False):
         ts.append(r["steady_median_s"])
     exponents["wavelengths"] = _exponent(xs, ts)
     # Orders and sampling directions (isotropic multiple scattering).
-    record("orders", "all orders (isotropic table), seed map", _forward(SEED.replace(multiple_scattering="isotropic"), atm))
+    record("orders", "all orders (isotropic table), seed map", _forward(SEED.replace(scattering=skyjax.IsotropicMultiple()), atm))
     sun2 = skyjax.sun_direction(180.0, 10.0)
-    config2 = SEED.replace(orders=2)  # the paper's workload: 32 x 60, 40 shells, 15 directions, 2 orders
+    # The paper's workload: 32 x 60, 40 shells, 15 directions, 2 orders.
+    config2 = SEED.replace(scattering=skyjax.ExactOrders(orders=2))
     record("orders", "orders 1 + 2 (n_omega = 15), seed workload",
            time_jitted(lambda a, s: skyjax.sky_map(a, s, config2).radiance, atm, sun2, repeats=5, warmup=1))
     xs, ts = [], []
     for n in ([16, 32] if quick else [16, 32, 64, 128]):
-        config = SEED.replace(multiple_scattering="isotropic", multiple_scattering_directions=n)
+        config = SEED.replace(scattering=skyjax.IsotropicMultiple(directions=n))
         r = record("scaling", f"multiple-scattering directions = {n}", _forward(config, atm), axis="directions", value=n)
         xs.append(n)
         ts.append(r["steady_median_s"])
     exponents["multiple-scattering directions"] = _exponent(xs, ts)
     xs, ts = [], []
     for n in ([6, 15] if quick else [6, 15, 36]):
-        config = SEED.replace(orders=2, n_omega=n)
+        config = SEED.replace(scattering=skyjax.ExactOrders(orders=2, n_omega=n))
         r = record("scaling", f"second-order n_omega = {n}",
                    time_jitted(lambda a, s: skyjax.sky_map(a, s, config).radiance, atm, sun2, repeats=3, warmup=1),
                    axis="n_omega", value=n)
@@ -157,11 +158,11 @@ def main(quick: bool = False):
 
     # Retrace check: a new sun angle or aerosol density must not recompile.
     skyjax.sky_map(atm, sun, SEED).radiance.block_until_ready()
-    before = TRACE_COUNTS["sky_map"]
+    before = eqx.debug.get_num_traces(sky_map_body)
     for el, density in [(33.0, 2.0), (-4.0, 0.1)]:
         new = eqx.tree_at(lambda a: a.aerosol_density, atm, density)
         skyjax.sky_map(new, skyjax.sun_direction(0.0, el), SEED).radiance.block_until_ready()
-    out["retraces_for_new_sun_and_density"] = TRACE_COUNTS["sky_map"] - before
+    out["retraces_for_new_sun_and_density"] = eqx.debug.get_num_traces(sky_map_body) - before
     print("retraces for a new sun angle and aerosol density:", out["retraces_for_new_sun_and_density"])
     write_json(RESULTS, out)
     return out

@@ -23,13 +23,14 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _bench import environment, time_jitted, write_json  # noqa: E402
 
 import skyjax  # noqa: E402
-from skyjax._orders import order_tables  # noqa: E402
-from skyjax._second import single_scattering_table  # noqa: E402
+from skyjax._order_tables import order_tables, single_scattering_table  # noqa: E402
+from skyjax._rays import Shells  # noqa: E402
 from skyjax._transmittance import transmittance_table  # noqa: E402
 
 RESULTS = os.path.join(os.path.dirname(__file__), "results", "bench_orders.json")
-CASES = [("order 1", dict(orders=1))] + [(f"orders 1-{n}", dict(orders=n)) for n in range(2, 6)] + [
-    ("all orders, isotropic table", dict(multiple_scattering="isotropic"))]
+# (case, scattering method)
+CASES = [("order 1", skyjax.SingleScattering())] + [(f"orders 1-{n}", skyjax.ExactOrders(orders=n)) for n in range(2, 6)] + [
+    ("all orders, isotropic table", skyjax.IsotropicMultiple())]
 
 
 def peak_rss_mb() -> float:
@@ -40,8 +41,8 @@ def main(repeats: int = 5) -> dict:
     atmosphere = skyjax.Atmosphere.earth()
     altitude = jnp.asarray(10.0)
     rows = []
-    for label, changes in CASES:
-        config = skyjax.SkyConfig(**changes)
+    for label, method in CASES:
+        config = skyjax.SkyConfig(scattering=method)
         for elevation in (10.0, 60.0):
             sun = skyjax.sun_direction(180.0, elevation)
 
@@ -56,13 +57,22 @@ def main(repeats: int = 5) -> dict:
 
     # What limits orders 1 + 2 and 1-5: the stages apart.
     stages = []
-    base = skyjax.SkyConfig(orders=2)
-    table = jax.jit(lambda a: transmittance_table(a, base))(atmosphere)
+    base = skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=2))
+    method = base.scattering
+    shells = Shells(method.shells, base.shell_placement)  # the table rays' shells
+    ground, shadow = base.has("ground"), base.has("shadow")
+
+    def transmittance(a):
+        return transmittance_table(a, base.transmittance_shape, base.transmittance_steps, base.species)
+
+    table = jax.jit(transmittance)(atmosphere)
     for label, fn in [
-        ("transmittance table", lambda a: transmittance_table(a, base).log_column),
-        ("single-scattering table (16 x 32 x 16 x 8)", lambda a: single_scattering_table(a, table, base).phaseless),
+        ("transmittance table", lambda a: transmittance(a).log_column),
+        ("single-scattering table (16 x 32 x 16 x 8)",
+         lambda a: single_scattering_table(a, table, method.table_shape, shells, base.species, ground, shadow).phaseless),
         ("tables of orders 2..5 (order_tables, orders=5)",
-         lambda a: order_tables(a, table, base.replace(orders=5)).source),
+         lambda a: order_tables(a, table, orders=5, shape=method.table_shape, shells=shells, species=base.species,
+                                ground=ground, shadow=shadow, rule=method.rule).source),
     ]:
         result = time_jitted(fn, atmosphere, repeats=repeats, warmup=1)
         stages.append({"stage": label, **result})
@@ -74,7 +84,7 @@ def main(repeats: int = 5) -> dict:
                    "steady_median_s": both["steady_median_s"] - single["steady_median_s"] - sst["steady_median_s"]})
     payload = {
         "workload": {"map_shape": [32, 60], "shell_count": 40, "n_omega": 15, "wavelengths_nm": [680.0, 550.0, 440.0],
-                     "viewer_altitude_m": 10.0, "second_order_table_shape": list(base.second_order_table_shape)},
+                     "viewer_altitude_m": 10.0, "second_order_table_shape": list(method.table_shape)},
         "environment": environment(),
         "results": rows,
         "stages": stages,

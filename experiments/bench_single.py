@@ -19,8 +19,8 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _bench import environment, time_jitted, write_json  # noqa: E402
 
 import skyjax  # noqa: E402
-from skyjax._geometry import direction, map_azimuths, map_elevations  # noqa: E402
-from skyjax._single import single_scattering_maps  # noqa: E402
+from skyjax._gather import gather  # noqa: E402
+from skyjax._sky import map_directions  # noqa: E402
 from skyjax._transmittance import transmittance_table  # noqa: E402
 
 RESULTS = os.path.join(os.path.dirname(__file__), "results", "bench_single.json")
@@ -43,12 +43,17 @@ def main(repeats: int = 30) -> dict:
               f"steady {1e3 * result['steady_median_s']:.1f} ms (IQR {1e3 * result['steady_iqr_s']:.1f})")
 
     sun = skyjax.sun_direction(180.0, 10.0)
-    table_result = time_jitted(lambda atm: transmittance_table(atm, config).log_column, atmosphere, repeats=repeats)
+
+    def transmittance(atm):
+        return transmittance_table(atm, config.transmittance_shape, config.transmittance_steps, config.species)
+
+    table_result = time_jitted(lambda atm: transmittance(atm).log_column, atmosphere, repeats=repeats)
     rows.append({"stage": "transmittance table", "sun_elevation_deg": 10.0, **table_result})
-    table = jax.jit(lambda atm: transmittance_table(atm, config))(atmosphere)
-    views = direction(jnp.asarray(map_azimuths(config))[None, :], jnp.asarray(map_elevations(config))[:, None]).astype(jnp.float32)
+    table = jax.jit(transmittance)(atmosphere)
+    _, _, views = map_directions(config, jnp.float32)
+    # Single scattering: the method has no tables of its own (None).
     maps_result = time_jitted(
-        lambda atm, tab, sun, alt: single_scattering_maps(atm, tab, sun, views, alt, config).radiance,
+        lambda atm, tab, sun, alt: gather(atm, tab, None, sun, views, alt, config).radiance,
         atmosphere, table, sun, altitude, repeats=repeats,
     )
     rows.append({"stage": "maps + accumulation (table given)", "sun_elevation_deg": 10.0, **maps_result})
@@ -61,7 +66,7 @@ def main(repeats: int = 30) -> dict:
         "workload": {"map_shape": list(config.map_shape), "shell_count": config.shell_count,
                      "wavelengths_nm": [680.0, 550.0, 440.0], "viewer_altitude_m": 10.0,
                      "transmittance_shape": list(config.transmittance_shape),
-                     "transmittance_steps": config.transmittance_steps, "orders": 1},
+                     "transmittance_steps": config.transmittance_steps, "orders": config.scattering.highest_order},
         "environment": environment(),
         "results": rows,
     }

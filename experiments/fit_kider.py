@@ -42,7 +42,7 @@ WAVELENGTHS_NM = tuple(b + 5.0 for b in BANDS_LOWER_NM)
 OZONE_PEAK = (0.06e-6, 1.7e-6, 1.8e-6)
 SITE_ALTITUDE_M = 325.0
 PARAMETERS = ("aerosol_density", "mie_scale_height_m", "mie_g", "sun_azimuth_offset_deg")
-CONFIG = skyjax.SkyConfig(shell_count=24, multiple_scattering="isotropic")
+CONFIG = skyjax.SkyConfig(shell_count=24, scattering=skyjax.IsotropicMultiple())
 
 
 def load():

@@ -50,12 +50,11 @@ SUN_EXCLUSION_DEG = 5.0
 DOWNSAMPLE = 4
 GROUND_ALBEDO = 0.3
 # The model: the sky map (48 x 96 over the sky dome) interpolated at the pixels (model="map").
-CONFIG = skyjax.SkyConfig(shell_count=24, multiple_scattering="isotropic", map_shape=(48, 96))
+CONFIG = skyjax.SkyConfig(shell_count=24, scattering=skyjax.IsotropicMultiple(), map_shape=(48, 96))
 MODEL = "map"
 # A cheaper model for the time target (``--fast``): a 24 x 48 map, 12 shells, coarser tables.
-FAST = skyjax.SkyConfig(shell_count=12, multiple_scattering="isotropic", map_shape=(24, 48),
-                        transmittance_shape=(32, 64), multiple_scattering_shape=(8, 16),
-                        multiple_scattering_directions=16, multiple_scattering_shells=8)
+FAST = skyjax.SkyConfig(shell_count=12, scattering=skyjax.IsotropicMultiple(table_shape=(8, 16), directions=16, shells=8),
+                        map_shape=(24, 48), transmittance_shape=(32, 64))
 
 
 def main(fast=False):

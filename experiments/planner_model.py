@@ -69,7 +69,11 @@ VIEW_CONFIG = skyjax.SkyConfig(map_shape=(16, 32))
 REFERENCE = skyjax.SkyConfig.preset("reference")
 TIMING_WAVELENGTH_COUNTS = (1, 3, 8)
 
-# (name, SkyConfig changes, dtype). Ordered roughly by cost.
+# (name, SkyConfig changes, dtype). Ordered roughly by cost. The changes are in the flat layout of
+# the former SkyConfig fields (orders, n_omega, multiple_scattering, ...): the model stores them so
+# (each candidate's "changes") and skyjax._plan.candidate_config reads them with SkyConfig.from_dict,
+# which maps them onto the scattering method (ExactOrders, IsotropicMultiple) without a warning;
+# candidate_config below builds the configurations the same way.
 CANDIDATES = [
     ("single, 10 shells uniform", dict(shell_count=10, shell_placement="uniform"), "float32"),
     ("single, 40 shells", dict(shell_count=40), "float32"),
@@ -82,7 +86,7 @@ CANDIDATES = [
     ("orders 4, n_omega 15", dict(orders=4, n_omega=15), "float32"),
     ("orders 5, n_omega 15", dict(orders=5, n_omega=15), "float32"),
     ("orders 6, n_omega 32", dict(orders=6, n_omega=32), "float32"),
-    # The gathered phase functions normalized to conserve energy (SkyConfig.phase_normalization).
+    # The gathered phase functions normalized to conserve energy (ExactOrders.phase_normalization).
     ("orders 3, n_omega 15, normalized", dict(orders=3, n_omega=15, phase_normalization=True), "float32"),
     ("orders 5, n_omega 15, normalized", dict(orders=5, n_omega=15, phase_normalization=True), "float32"),
     ("orders 6, n_omega 32, normalized", dict(orders=6, n_omega=32, phase_normalization=True), "float32"),
@@ -98,6 +102,12 @@ HELDOUT = [
     ("sunset, clear", 1.5, 0.2, 10.0, 0.3, (400.0, 550.0, 700.0)),
     ("dusk", -1.0, 1.0, 50.0, 0.1, (440.0, 550.0, 680.0)),
 ]
+
+
+def candidate_config(changes):
+    """The configuration of a candidate's ``changes`` (the former flat SkyConfig fields), as the
+    planner builds it (``SkyConfig.from_dict``)."""
+    return skyjax.SkyConfig.from_dict(changes)
 
 
 def grid_scenes():
@@ -195,7 +205,7 @@ def part_errors(cache):
         todo_held = [(label, s) for label, s in held if label not in entry["heldout"]]
         if not todo_grid and not todo_held:
             continue
-        config = skyjax.SkyConfig(**changes)
+        config = candidate_config(changes)
         t0 = time.perf_counter()
         with jax.enable_x64(dtype == "float64"):
             fn = program(config, dtype)
@@ -249,7 +259,7 @@ def part_timing(cache):
             key = f"{name} | {n}"
             if key in checkpoint:
                 continue
-            config = skyjax.SkyConfig(**changes)
+            config = candidate_config(changes)
             # Repeats: 3 calls, and 15 for the programs under a second.
             result = time_candidate(config, dtype, n, repeats=3)
             if result["steady_median_s"] < 1.0:
@@ -282,7 +292,7 @@ def part_build(cache):
             for m in arrays:
                 arrays[m][index] = errors[name]["grid"][str(index)][m]
         times = [timing[f"{name} | {n}"] for n in TIMING_WAVELENGTH_COUNTS]
-        config = skyjax.SkyConfig(**changes)
+        config = candidate_config(changes)
         candidates.append({
             "name": name,
             "changes": {k: list(v) if isinstance(v, tuple) else v for k, v in changes.items()},

@@ -9,8 +9,8 @@ at 40 shells) unless named:
   method="map")`` at map sizes 8 x 16 .. 128 x 256, against ``method="pixel"`` (every pixel's own
   ray); relative error over the sky pixels (median, 95th percentile, max) and time.
 - table resolutions: the transmittance table (``transmittance_shape``, ``transmittance_steps``) and
-  the isotropic multiple-scattering table (``multiple_scattering_shape``, its directions and
-  shells), each swept with the rest fixed, against the finest value of the sweep.
+  the isotropic multiple-scattering table (``IsotropicMultiple``'s ``table_shape``, ``directions``
+  and ``shells``), each swept with the rest fixed, against the finest value of the sweep.
 - wavelength count: the CIE 1931 colour (CIELAB Delta E76, the reference's largest luminance as
   white, D65) of the sky from N wavelengths (3: 680/550/440 nm, the RGB default; N evenly in
   380-780 nm) against 81 wavelengths (5 nm), and the time.
@@ -45,7 +45,7 @@ from skyjax._sky import map_directions  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results")
-BASE = skyjax.SkyConfig(multiple_scattering="isotropic")
+BASE = skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple())
 SUN = skyjax.sun_direction(180.0, 30.0)
 ALTITUDE_M = 10.0
 D65_WHITE = np.array([0.95047, 1.0, 1.08883])
@@ -107,18 +107,22 @@ def views_radiance(config, dtype=jnp.float32, units="relative"):
 
 def table_sweeps(rounds):
     atm = skyjax.Atmosphere.earth()
+    # (the changes as recorded in the results file, the SkyConfig fields they set); the isotropic
+    # table's are recorded under the names of the former SkyConfig fields (multiple_scattering_*),
+    # which experiments/update_docs.py reads.
     sweeps = {
-        "transmittance": [dict(transmittance_shape=s, transmittance_steps=n) for s, n in
-                          (((16, 32), 16), ((32, 64), 16), ((64, 128), 32), ((128, 256), 64), ((256, 512), 128))],
-        "multiple_scattering_table": [dict(multiple_scattering_shape=s, multiple_scattering_directions=d, multiple_scattering_shells=n)
+        "transmittance": [(dict(transmittance_shape=s, transmittance_steps=n), dict(transmittance_shape=s, transmittance_steps=n))
+                          for s, n in (((16, 32), 16), ((32, 64), 16), ((64, 128), 32), ((128, 256), 64), ((256, 512), 128))],
+        "multiple_scattering_table": [(dict(multiple_scattering_shape=s, multiple_scattering_directions=d, multiple_scattering_shells=n),
+                                       dict(scattering=skyjax.IsotropicMultiple(table_shape=s, directions=d, shells=n)))
                                       for s, d, n in (((8, 8), 16, 8), ((16, 16), 32, 16), ((32, 32), 64, 32), ((48, 48), 96, 48))],
     }
     out = {}
     for name, changes in sweeps.items():
-        finest = np.asarray(jax.jit(views_radiance(BASE.replace(**changes[-1])))(atm, SUN))
+        finest = np.asarray(jax.jit(views_radiance(BASE.replace(**changes[-1][1])))(atm, SUN))
         rows = []
-        for c in changes:
-            config = BASE.replace(**c)
+        for c, fields in changes:
+            config = BASE.replace(**fields)
             fn = views_radiance(config)
             value = np.asarray(jax.jit(fn)(atm, SUN))
             rows.append({"changes": {k: list(v) if isinstance(v, tuple) else v for k, v in c.items()},
@@ -176,7 +180,7 @@ def tables_once():
     atm = skyjax.Atmosphere.earth()
     out = []
     for name, config in (("isotropic, 40 shells", BASE), ("orders 5, n_omega 15, normalized (preset high)", skyjax.SkyConfig.preset("high"))):
-        slow = config.orders >= 2
+        slow = isinstance(config.scattering, skyjax.ExactOrders)
         one = time_jitted(lambda a, s: skyjax.sky_map(a, s, config).radiance, atm, SUN, repeats=3 if slow else 15, warmup=1)
         tables = skyjax.sky_tables(atm, config)
         reuse = time_jitted(lambda t, s: skyjax.sky_map_from_tables(t, s).radiance, tables, SUN, repeats=3 if slow else 15, warmup=1)

@@ -153,6 +153,19 @@ def planner_section():
     return "\n".join(out) + "\n"
 
 
+def _isotropic_table(changes):
+    """(table shape, directions, shells) of the isotropic multiple-scattering table from a sweep's
+    recorded changes: the former flat SkyConfig fields (``multiple_scattering_shape``,
+    ``multiple_scattering_directions``, ``multiple_scattering_shells``, as results files written
+    so far hold them) or the method's fields (``table_shape``, ``directions``, ``shells``), flat or
+    under ``"scattering"`` (``IsotropicMultiple.to_dict()``)."""
+    if "multiple_scattering_shape" in changes:
+        return (changes["multiple_scattering_shape"], changes["multiple_scattering_directions"],
+                changes["multiple_scattering_shells"])
+    method = changes.get("scattering", changes)
+    return method["table_shape"], method["directions"], method["shells"]
+
+
 def resolution_section():
     b = _load("resolution_study.json")
     ms = lambda t: f"{1e3 * t['steady_median_s']:.0f}"  # noqa: E731
@@ -167,10 +180,11 @@ def resolution_section():
     for name, rows in b["tables"].items():
         for r in rows:
             c = r["changes"]
-            label = (f"transmittance {c['transmittance_shape'][0]} x {c['transmittance_shape'][1]}, {c['transmittance_steps']} steps"
-                     if name == "transmittance" else
-                     f"multiple scattering {c['multiple_scattering_shape'][0]} x {c['multiple_scattering_shape'][1]}, "
-                     f"{c['multiple_scattering_directions']} directions, {c['multiple_scattering_shells']} shells")
+            if name == "transmittance":
+                label = f"transmittance {c['transmittance_shape'][0]} x {c['transmittance_shape'][1]}, {c['transmittance_steps']} steps"
+            else:
+                shape, directions, shells = _isotropic_table(c)
+                label = f"multiple scattering {shape[0]} x {shape[1]}, {directions} directions, {shells} shells"
             e = r["error_vs_finest"]
             out.append(f"| {label} | {ms(r['timing'])} | {e['median']:.2g} | {e['max']:.2g} |")
     out += ["", "| wavelengths (isotropic, 512 views) | steady [ms] | ΔE76 median / max vs 81 wavelengths | luminance max |",

@@ -98,7 +98,7 @@ def monte_carlo(reference, config):
 
 def multiple(reference):
     """The isotropic multiple-scattering approximation against all-orders references."""
-    config = skyjax.SkyConfig(multiple_scattering="isotropic")
+    config = skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple())
     out = {"config": config.to_dict()}
     for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
         d, atm, views = _disort_case(reference, name, aerosol, ground_albedo=0.0)
@@ -128,13 +128,14 @@ def second_order(reference):
     first = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=altitude))
     high = m["view_elevation_deg"] >= 10
     out = {}
-    default_shape = skyjax.SkyConfig().second_order_table_shape
+    default_shape = skyjax.ExactOrders().table_shape
     cases = [("fibonacci", 6, default_shape), ("fibonacci", 15, default_shape), ("fibonacci", 36, default_shape),
              ("fibonacci", 64, default_shape), ("fibonacci", 64, (24, 64, 24, 16)), ("fibonacci", 128, default_shape),
              ("gauss", 18, default_shape), ("gauss", 32, default_shape), ("gauss", 72, default_shape),
              ("gauss", 128, default_shape), ("gauss", 72, (24, 64, 24, 16))]
     for direction_set, n, shape in cases:
-        config = skyjax.SkyConfig(orders=2, n_omega=n, second_order_table_shape=shape, direction_set=direction_set)
+        config = skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=2, n_omega=n, table_shape=shape,
+                                                                direction_set=direction_set))
         both = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=altitude))
         rel = (both - first) / m["order2_a000"] - 1
         key = f"{direction_set}_n_omega_{n}_table_{'x'.join(map(str, shape))}"
@@ -145,9 +146,16 @@ def second_order(reference):
 
 
 ORDER_CONFIGS = {
-    "orders 5, n_omega 32": skyjax.SkyConfig(orders=5, n_omega=32),
-    "orders 6, n_omega 64": skyjax.SkyConfig(orders=6, n_omega=64),
+    "orders 5, n_omega 32": skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=5, n_omega=32)),
+    "orders 6, n_omega 64": skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=6, n_omega=64)),
 }
+
+
+def orders_config(orders, n_omega):
+    """Orders 1..``orders``: single scattering for 1, else exact orders with ``n_omega`` directions."""
+    if orders == 1:
+        return skyjax.SkyConfig(scattering=skyjax.SingleScattering())
+    return skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=orders, n_omega=n_omega))
 
 
 def exact_orders(reference):
@@ -189,7 +197,7 @@ def exact_orders(reference):
     convergence = {}
     for name, atm in [("clear", skyjax.Atmosphere.earth(m["wavelengths_nm"], ground_albedo=0.3)),
                       ("hazy (8x aerosol)", skyjax.Atmosphere.hazy(m["wavelengths_nm"], ground_albedo=0.3))]:
-        skies = {n: np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(orders=n, n_omega=32), altitude_m=10.0))
+        skies = {n: np.asarray(skyjax.radiance(atm, sun, views, orders_config(n, 32), altitude_m=10.0))
                  for n in range(1, 9)}
         convergence[name] = {str(n): _stats(skies[n] / skies[8] - 1) for n in range(1, 8)}
         print(f"convergence {name}: median |L_N / L_8 - 1| = "

@@ -223,7 +223,7 @@ class Atmosphere(eqx.Module):
     def to_dict(self) -> dict:
         """The parameters as plain Python numbers and lists (for file headers and manifests)."""
         out = {}
-        for name in _ARRAY_FIELDS:
+        for name in ARRAY_FIELDS:
             value = np.asarray(getattr(self, name))
             out[name] = value.tolist() if value.ndim else float(value)
         out["mie_phase_function"] = self.mie_phase_function
@@ -235,7 +235,7 @@ class Atmosphere(eqx.Module):
         return cls(**params)
 
 
-_ARRAY_FIELDS = (
+ARRAY_FIELDS = (
     "wavelengths_nm", "bottom_radius_m", "top_radius_m", "rayleigh_scattering",
     "rayleigh_scale_height_m", "rayleigh_density", "mie_scattering", "mie_extinction",
     "mie_scale_height_m", "aerosol_density", "mie_g", "ozone_absorption", "ozone_center_m",

@@ -13,9 +13,9 @@ list of sun directions. (Tested here on one host with several simulated CPU devi
 
 from __future__ import annotations
 
-import functools
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -68,8 +68,26 @@ def _pad(tree, total):
     return jax.tree_util.tree_map(pad, tree)
 
 
-@functools.lru_cache(maxsize=64)
+# Compiled batch programs by (body, config, chunk, devices), each with its counted body.
+_PROGRAMS: dict = {}
+
+
+def batch_trace_count() -> int:
+    """How many times the batch programs built so far were traced (``eqx.debug.get_num_traces``
+    of their bodies): a new batch of the same configuration and size must not add to it."""
+    return sum(eqx.debug.get_num_traces(counted_run) for _, counted_run in _PROGRAMS.values())
+
+
 def _batched_program(per_sky, config: SkyConfig, batch_size: int, devices: tuple):
+    key = (per_sky, config, batch_size, devices)
+    if key not in _PROGRAMS:
+        if len(_PROGRAMS) >= 64:
+            _PROGRAMS.pop(next(iter(_PROGRAMS)))
+        _PROGRAMS[key] = _build_program(*key)
+    return _PROGRAMS[key][0]
+
+
+def _build_program(per_sky, config: SkyConfig, batch_size: int, devices: tuple):
     """A jitted, sharded, chunked program: ``(shared, per_sky_inputs) -> stacked outputs``.
 
     ``shared = (altitude, atmosphere or None)``; with a shared atmosphere its checks and its
@@ -90,7 +108,8 @@ def _batched_program(per_sky, config: SkyConfig, batch_size: int, devices: tuple
         atmosphere = checked(atmosphere)
         return program((altitude, sky_tables_pure(atmosphere, config)), inputs)
 
-    return jax.jit(counted(run))
+    counted_run = counted(run)
+    return jax.jit(counted_run), counted_run
 
 
 def _run(per_sky, config, shared, inputs, count, batch_size, devices):

@@ -58,9 +58,12 @@ def enforce(rules, subject, value_of=None):
         def value_of(s, name):
             return getattr(s, name) if module else s
     if is_concrete(subject):
-        for rule in rules:
-            if not bool(np.all(np.asarray(rule.valid(subject)))):
-                raise ValueError(f"{rule.name} must be {rule.requirement}, got {_describe(value_of(subject, rule.name))}")
+        # Known values are checked now, even while a caller's jit is tracing (where jnp operations
+        # would otherwise be staged out as tracers).
+        with jax.ensure_compile_time_eval():
+            for rule in rules:
+                if not bool(np.all(np.asarray(rule.valid(subject)))):
+                    raise ValueError(f"{rule.name} must be {rule.requirement}, got {_describe(value_of(subject, rule.name))}")
         return subject
     for rule in rules:
         bad = jnp.logical_not(jnp.all(rule.valid(subject)))

@@ -55,6 +55,7 @@ import optimistix as optx
 
 from ._atmosphere import Atmosphere, canonical_atmosphere
 from ._camera import PinholeCamera
+from ._checks import checked_altitude, checked_sun
 from ._config import SkyConfig
 from ._geometry import direction
 from ._image import projection_directions
@@ -135,7 +136,7 @@ def _check_start(name, value):
 # The jitted problem.
 
 
-class _Data(eqx.Module):
+class FitData(eqx.Module):
     """Every array of a fit (dynamic: new values reuse the compiled solve)."""
 
     atmosphere: Atmosphere
@@ -152,7 +153,7 @@ class _Data(eqx.Module):
     log_exposure_start: jax.Array  # [E] explicit exposures: log k at x = 0
 
 
-class _Setup(eqx.Module):
+class FitSetup(eqx.Module):
     """Everything static about a fit: changing any of it compiles anew."""
 
     names: tuple = eqx.field(static=True)
@@ -165,7 +166,7 @@ class _Setup(eqx.Module):
     model: str = eqx.field(static=True, default="rays")
 
 
-def _atmosphere_and_sun(setup: _Setup, data: _Data, x):
+def _atmosphere_and_sun(setup: FitSetup, data: FitData, x):
     """The atmosphere and sun direction at coordinates ``x [P]``."""
     atmosphere = data.atmosphere
     azimuth, elevation = data.sun_azimuth_rad, data.sun_elevation_rad
@@ -182,7 +183,7 @@ def _atmosphere_and_sun(setup: _Setup, data: _Data, x):
     return atmosphere, direction(azimuth, elevation)
 
 
-def _model(setup: _Setup, data: _Data, x):
+def _model(setup: FitSetup, data: FitData, x):
     """Model values ``[N, C]`` in data channels, before the exposure."""
     # No runtime value checks (checked()): the coordinate maps keep every fitted value in its
     # domain, and the fixed ones were checked when the Atmosphere was built.
@@ -205,7 +206,7 @@ def _safe_log(x, floor):
     return jnp.log(jnp.where(above, x, floor))
 
 
-def _optimal_log_exposure(setup: _Setup, data: _Data, model):
+def _optimal_log_exposure(setup: FitSetup, data: FitData, model):
     """Closed-form ``log k`` ``[C]`` (or ``[1]``) of the L2 problem for a given model (differentiable)."""
     w = data.weights
     axis = 0 if setup.exposure == "per_channel" else None
@@ -223,7 +224,7 @@ def _optimal_log_exposure(setup: _Setup, data: _Data, model):
     return jnp.atleast_1d(log_k)
 
 
-def _residuals(setup: _Setup, data: _Data, model, log_k):
+def _residuals(setup: FitSetup, data: FitData, model, log_k):
     """Weighted residuals ``[N * C]`` of the model times ``exp(log_k)``."""
     predicted = model * jnp.exp(log_k) if log_k.shape[0] else model  # log_k [C], [1] or [0] (no exposure)
     if setup.residual == "log":
@@ -241,7 +242,7 @@ def _residuals(setup: _Setup, data: _Data, model, log_k):
     return (data.weights * r).reshape(-1)
 
 
-def _split(setup: _Setup, z):
+def _split(setup: FitSetup, z):
     p = len(setup.names)
     return z[:p], z[p:]
 
@@ -264,7 +265,7 @@ def residual_function(z, args):
     return _residuals(setup, data, model, log_k), log_k
 
 
-def _full_residuals(z_full, setup: _Setup, data: _Data):
+def _full_residuals(z_full, setup: FitSetup, data: FitData):
     """Residuals of every coordinate with explicit exposure (for the covariance at the optimum);
     the residuals and the model again as auxiliary output."""
     x, log_k = _split(setup, z_full)
@@ -282,7 +283,7 @@ def _progress(**kwargs):
 
 
 @counted
-def solve_body(setup: _Setup, data: _Data, solver, max_steps: int):
+def solve_body(setup: FitSetup, data: FitData, solver, max_steps: int):
     """The whole fit in one compiled program: solve, then residuals, model and Jacobian at the end."""
     p = len(setup.names)
     dtype = data.views.dtype
@@ -619,9 +620,8 @@ def fit(
     log_floor = 1e-6 * np.where(channel_mean > 0, channel_mean, 1.0)
 
     # Sun and start values.
-    sun = np.asarray(sun_direction, dtype=np.float64)
-    if sun.shape != (3,) or not np.all(np.isfinite(sun)) or abs(np.linalg.norm(sun) - 1.0) > 1e-3:
-        raise ValueError(f"sun_direction must be a finite ENU unit vector of shape (3,), got {sun}")
+    sun = np.asarray(checked_sun(sun_direction, dtype), dtype=np.float64)
+    altitude = checked_altitude(altitude_m, dtype)
     sun_azimuth = math.atan2(sun[0], sun[1])
     sun_elevation = math.atan2(sun[2], math.hypot(sun[0], sun[1]))
     starts = []
@@ -639,14 +639,14 @@ def fit(
 
     if model not in ("rays", "map"):
         raise ValueError(f"model must be 'rays' or 'map', got {model!r}")
-    setup = _Setup(names=names, config=config, units=units, exposure=exposure, fit_exposure=fit_exposure,
+    setup = FitSetup(names=names, config=config, units=units, exposure=exposure, fit_exposure=fit_exposure,
                    residual=residual, huber_delta=None if huber_delta is None else float(huber_delta), model=model)
-    arrays = _Data(
+    arrays = FitData(
         atmosphere=canonical_atmosphere(atmosphere),
         starts=jnp.asarray(starts, dtype=dtype).reshape(len(names)),
         sun_azimuth_rad=jnp.asarray(sun_azimuth, dtype=dtype),
         sun_elevation_rad=jnp.asarray(sun_elevation, dtype=dtype),
-        altitude_m=jnp.asarray(altitude_m, dtype=dtype),
+        altitude_m=altitude,
         views=jnp.asarray(packed_views, dtype=dtype),
         measured=jnp.asarray(packed_data, dtype=dtype),
         weights=jnp.asarray(weights, dtype=dtype),
@@ -655,9 +655,6 @@ def fit(
         log_floor=jnp.asarray(log_floor, dtype=dtype),
         log_exposure_start=jnp.zeros((num_exposures,), dtype=dtype),
     )
-    altitude_value = float(np.asarray(altitude_m))
-    if not (math.isfinite(altitude_value) and altitude_value >= 0):
-        raise ValueError(f"altitude_m must be finite and >= 0 [m], got {altitude_value}")
 
     x, log_k, result, num_steps, r, model, jacobian = _solve(setup, arrays, solver, max_steps)
     x, log_k, r, model, jacobian = (np.asarray(a, dtype=np.float64) for a in (x, log_k, r, model, jacobian))

@@ -51,7 +51,7 @@ _MIN_ALTITUDE_M = 10.0  # below the lowest grid altitude the sky is as at 10 m (
 
 
 @functools.lru_cache(maxsize=1)
-def _load_model() -> dict:
+def load_model() -> dict:
     text = resources.files("skyjax").joinpath("data").joinpath("planner_model.json").read_text()
     model = json.loads(text)
     for candidate in model["candidates"]:
@@ -79,7 +79,7 @@ def elevation_margins(errors: np.ndarray) -> np.ndarray:
 
 
 def _candidate(name: str) -> dict:
-    for candidate in _load_model()["candidates"]:
+    for candidate in load_model()["candidates"]:
         if candidate["name"] == name:
             return candidate
     raise ValueError(f"candidate must be one of {planner_candidates()}, got {name!r}")
@@ -87,7 +87,7 @@ def _candidate(name: str) -> dict:
 
 def planner_candidates() -> tuple[str, ...]:
     """Names of the configurations :func:`plan` chooses from, by increasing cost."""
-    return tuple(c["name"] for c in _load_model()["candidates"])
+    return tuple(c["name"] for c in load_model()["candidates"])
 
 
 def candidate_config(name: str) -> SkyConfig:
@@ -100,7 +100,7 @@ def candidate_dtype(name: str) -> str:
     return _candidate(name)["dtype"]
 
 
-def _bracket(grid, low, high) -> list[int]:
+def bracket(grid, low, high) -> list[int]:
     """Indices of the grid values inside [low, high] and of the nearest one on either side."""
     grid = np.asarray(grid)
     first = int(np.searchsorted(grid, low, side="right")) - 1  # last value <= low
@@ -142,14 +142,14 @@ def predicted_error(name: str, scene: Scene, metric: str = "p95") -> float:
     """The model's bound on candidate ``name``'s relative error over ``scene`` [-]: the largest
     ``metric`` measured at the grid scenes that bracket it (module docstring)."""
     _check_metric(metric)
-    model = _load_model()
+    model = load_model()
     _check_scene(scene, model)
     grid = model["grid"]
-    i = _bracket(grid["sun_elevation_deg"], *scene.sun_elevation_deg_range)
-    j = _bracket(grid["aerosol_density"], *scene.aerosol_density_range)
+    i = bracket(grid["sun_elevation_deg"], *scene.sun_elevation_deg_range)
+    j = bracket(grid["aerosol_density"], *scene.aerosol_density_range)
     altitude = max(scene.viewer_altitude_m, _MIN_ALTITUDE_M)
-    k = _bracket(grid["viewer_altitude_m"], altitude, altitude)
-    w = sorted({index for wl in scene.wavelengths_nm for index in _bracket(grid["wavelengths_nm"], wl, wl)})
+    k = bracket(grid["viewer_altitude_m"], altitude, altitude)
+    w = sorted({index for wl in scene.wavelengths_nm for index in bracket(grid["wavelengths_nm"], wl, wl)})
     candidate = _candidate(name)
     error = float(candidate["_errors"][metric][np.ix_(i, j, k, w)].max())
     # Between two grid elevations the error may rise above both ends: the margin of the intervals

@@ -1,5 +1,7 @@
 """Test helpers: view directions from angles, finite differences, the optically thin limit."""
 
+import dataclasses
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -38,3 +40,10 @@ def thin_limit_growth(config, lower_config, scale=1e-3):
         return np.asarray(skyjax.radiance(atm, sun, views, config)) - np.asarray(skyjax.radiance(atm, sun, views, lower_config))
 
     return excess(2.0 * scale) / excess(scale)
+
+
+def with_method(config, **changes):
+    """``config`` with fields of its scattering method changed (``orders=1``: single scattering)."""
+    if changes.get("orders") == 1:
+        return config.replace(scattering=skyjax.SingleScattering())
+    return config.replace(scattering=dataclasses.replace(config.scattering, **changes))

@@ -38,8 +38,7 @@ def test_whole_ray_is_the_sky(multiple_scattering):
     atm = skyjax.Atmosphere.earth(ground_albedo=0.0, sun_angular_radius_rad=1e-4)
     sun = skyjax.sun_direction(180.0, 20.0)
     config = CONFIG if multiple_scattering == "none" else CONFIG.replace(
-        multiple_scattering="isotropic", multiple_scattering_shape=(8, 8), multiple_scattering_directions=16,
-        multiple_scattering_shells=8)
+        scattering=skyjax.IsotropicMultiple(table_shape=(8, 8), directions=16, shells=8))
     air = skyjax.aerial_perspective(atm, sun, VIEWS, jnp.inf, config, samples=1)
     sky = skyjax.radiance(atm, sun, VIEWS, config)
     np.testing.assert_allclose(air.inscattered, sky, rtol=1e-4)
@@ -202,5 +201,5 @@ def test_haze_image_and_refused_input():
         skyjax.haze_image(image[..., :2], depth, views, atm, sun, CONFIG)
     with pytest.raises(ValueError, match=r"samples must be an integer >= 1"):
         skyjax.aerial_perspective(atm, sun, views, depth, CONFIG, samples=0)
-    with pytest.raises(NotImplementedError, match=r"config.orders must be 1"):
-        skyjax.aerial_perspective(atm, sun, views, depth, CONFIG.replace(orders=2))
+    with pytest.raises(NotImplementedError, match=r"ExactOrders\(orders=2\) is refused"):
+        skyjax.aerial_perspective(atm, sun, views, depth, CONFIG.replace(scattering=skyjax.ExactOrders(orders=2)))

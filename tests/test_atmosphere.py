@@ -67,7 +67,7 @@ def test_invalid_config_is_refused():
     with pytest.raises(ValueError, match="elevation_range_deg"):
         skyjax.SkyConfig(elevation_range_deg=(10, 5))
     with pytest.raises(ValueError, match="orders"):
-        skyjax.SkyConfig(orders=0)
+        skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=0))
     assert hash(skyjax.SkyConfig()) == hash(skyjax.SkyConfig())
 
 
@@ -114,9 +114,10 @@ def test_quality_presets():
     # The presets are the measured accuracy-time front's points (experiments/accuracy_vs_time.py);
     # here: they build valid configurations, take overrides, and unknown names are refused.
     fast = skyjax.SkyConfig.preset("fast")
-    assert fast.multiple_scattering == "isotropic" and fast.shell_count == 10
-    assert skyjax.SkyConfig.preset("high").orders == 5 and skyjax.SkyConfig.preset("high").phase_normalization
+    assert fast.scattering == skyjax.IsotropicMultiple() and fast.shell_count == 10
+    high = skyjax.SkyConfig.preset("high").scattering
+    assert high.orders == 5 and high.phase_normalization
     assert skyjax.SkyConfig.preset("reference", map_shape=(8, 16)).map_shape == (8, 16)
-    assert skyjax.SkyConfig.preset("draft").orders == 1
+    assert skyjax.SkyConfig.preset("draft").scattering == skyjax.SingleScattering()
     with pytest.raises(ValueError, match="draft"):
         skyjax.SkyConfig.preset("ultra")

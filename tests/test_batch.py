@@ -12,7 +12,7 @@ import pytest
 
 import skyjax
 from skyjax._cli import main
-from skyjax._sky import TRACE_COUNTS
+from skyjax._batch import batch_trace_count
 
 CONFIG = skyjax.SkyConfig(map_shape=(12, 16), shell_count=16)
 SUNS = [(0.0, 30.0), (45.0, 5.0), (90.0, -3.0), (200.0, 60.0), (300.0, 0.5), (10.0, 85.0)]
@@ -28,9 +28,9 @@ def test_sky_map_batch_equals_a_loop_and_does_not_retrace():
     loop = np.stack([np.asarray(skyjax.sky_map(atm, s, CONFIG, altitude_m=120.0).radiance) for s in _suns()])
     assert batch.radiance.shape == (6, 12, 16, 3)
     np.testing.assert_allclose(batch.radiance, loop, rtol=2e-5, atol=1e-12)
-    before = TRACE_COUNTS["batch"]
+    before = batch_trace_count()
     skyjax.sky_map_batch(atm, _suns()[::-1], CONFIG, altitude_m=3.0, batch_size=4)
-    assert TRACE_COUNTS["batch"] == before
+    assert batch_trace_count() == before
 
 
 def test_stacked_atmospheres_and_render_batch():

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import skyjax
-from skyjax import _fit
-from skyjax._fit import FIT_TRACE_COUNTS
+import skyjax._fit as _fit
+from skyjax._fit import residual_function, solve_body
 
 from conftest import alien_atmosphere
 
@@ -89,10 +89,13 @@ def test_density_and_scale_height_are_degenerate_from_the_ground():
 def test_new_data_and_start_values_do_not_recompile(from_altitude):
     # from_altitude compiled this setup; new data, a new mask and new start values of the same
     # padded size (512 samples) must reuse it.
-    before = dict(FIT_TRACE_COUNTS)
+    def traces():
+        return {"solve": eqx.debug.get_num_traces(solve_body), "residual": eqx.debug.get_num_traces(residual_function)}
+
+    before = traces()
     r = fit3(synthetic(1000.0, seed=5), 1000.0, mask=SKY, aerosol_density=1.3)
     fit3(synthetic(1000.0, seed=6), 1000.0, mie_scale_height_m=2000.0)
-    assert dict(FIT_TRACE_COUNTS) == before
+    assert traces() == before
     assert before["solve"] >= 1 and before["residual"] >= 1 and r.converged
 
 
@@ -142,7 +145,7 @@ def _fit_args(**changes):
         (dict(measured=np.ones(VIEWS.shape[:2] + (2,))), ["channel_matrix"]),
         (dict(mask=np.ones((3, 3), bool)), ["mask must have shape"]),
         (dict(atmosphere=alien_atmosphere(aerosol_density=0.0)), ["aerosol_density", "> 0"]),
-        (dict(parameters="ground_albedo"), ["ground_albedo", "isotropic"]),
+        (dict(parameters="ground_albedo"), ["ground_albedo", "IsotropicMultiple"]),
         (dict(exposure="auto"), ["exposure", "per_channel"]),
         (dict(solver="newton"), ["solver", "dogleg"]),
         (dict(mask=np.zeros(VIEWS.shape[:2], bool)), ["valid values"]),
@@ -162,17 +165,16 @@ def test_residual_jacobian_matches_finite_differences(x64):
     # of step 1e-6 in float64, for every fittable parameter. Views at 5 to 80 deg elevation, away
     # from the ground-hit discontinuity; tolerance 1e-5 relative to the column's largest entry
     # (central-difference truncation ~ step^2, rounding ~ 1e-16 / 1e-6).
-    config = skyjax.SkyConfig(shell_count=8, transmittance_shape=(16, 32), multiple_scattering="isotropic",
-                              multiple_scattering_shape=(6, 6), multiple_scattering_directions=8,
-                              multiple_scattering_shells=6)
+    config = skyjax.SkyConfig(shell_count=8, transmittance_shape=(16, 32),
+                              scattering=skyjax.IsotropicMultiple(table_shape=(6, 6), directions=8, shells=6))
     atmosphere = alien_atmosphere()
     views = np.asarray(skyjax.direction(np.deg2rad([0.0, 70.0, 140.0, 200.0, 300.0]), np.deg2rad([5.0, 20.0, 45.0, 80.0, 10.0])))
     measured = np.asarray(skyjax.radiance(alien_atmosphere(aerosol_density=1.3), SUN, views, config)) * 2.0
     names = _fit.FIT_PARAMETERS
-    setup = _fit._Setup(names=names, config=config, units="relative", exposure="per_channel", fit_exposure=False,
+    setup = _fit.FitSetup(names=names, config=config, units="relative", exposure="per_channel", fit_exposure=False,
                         residual="log", huber_delta=None)
     starts = [1.0, 2000.0, 11000.0, 1.0, 0.6, 0.25, 0.0, 20.0]
-    data = _fit._Data(atmosphere=atmosphere, starts=jnp.asarray(starts), sun_azimuth_rad=jnp.asarray(np.deg2rad(150.0)),
+    data = _fit.FitData(atmosphere=atmosphere, starts=jnp.asarray(starts), sun_azimuth_rad=jnp.asarray(np.deg2rad(150.0)),
                       sun_elevation_rad=jnp.asarray(np.deg2rad(20.0)), altitude_m=jnp.asarray(10.0),
                       views=jnp.asarray(views), measured=jnp.asarray(measured),
                       weights=jnp.ones_like(measured), channel_matrix=jnp.eye(3),
@@ -181,7 +183,7 @@ def test_residual_jacobian_matches_finite_differences(x64):
 
     @jax.jit
     def f(z):
-        return _fit._objective(z, (setup, data))[0]
+        return _fit.residual_function(z, (setup, data))[0]
 
     z = jnp.asarray(np.random.default_rng(0).uniform(-0.2, 0.2, len(names)))
     jac = np.asarray(jax.jit(jax.jacfwd(f))(z))

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 import skyjax
-from skyjax._geometry import map_elevations, ray_samples, shell_altitudes
+from skyjax._geometry import map_elevations
+from skyjax._rays import Shells, ray_samples, shell_altitudes
 
 from conftest import alien_atmosphere
 
@@ -21,18 +22,18 @@ def test_direction_convention():
 
 
 def test_map_elevations_cover_range_and_crowd_at_horizon():
-    el = np.rad2deg(map_elevations(skyjax.SkyConfig(map_shape=(32, 60))))
+    el = np.rad2deg(map_elevations(32))
     assert el[0] == pytest.approx(0.0) and el[-1] == pytest.approx(90.0)
     steps = np.diff(el)
     assert np.all(steps > 0) and steps[0] < 0.2 * steps[-1]
-    full = np.rad2deg(map_elevations(skyjax.SkyConfig(elevation_range_deg=(-90, 90), map_shape=(33, 8))))
+    full = np.rad2deg(map_elevations(33, (-90, 90)))
     assert full[0] == pytest.approx(-90) and full[16] == pytest.approx(0.0, abs=1e-9) and full[-1] == pytest.approx(90)
 
 
 @pytest.mark.parametrize("placement", ["quadratic", "uniform", "exponential"])
 def test_shells_span_ground_to_top(x64, placement):
     atm = alien_atmosphere()
-    h = np.asarray(shell_altitudes(atm, skyjax.SkyConfig(shell_count=17, shell_placement=placement)))
+    h = np.asarray(shell_altitudes(atm, Shells(17, placement)))
     assert h[0] == pytest.approx(0.0, abs=1e-9) and h[-1] == pytest.approx(80_000.0, rel=1e-12)
     assert np.all(np.diff(h) > 0)
 
@@ -55,13 +56,13 @@ def test_sample_points_lie_on_the_rays(x64):
     atm = alien_atmosphere()
     mu = np.concatenate([np.linspace(-1, 1, 41), [-1e-4, 0.0, 1e-4]])
     for h0 in [0.0, 10.0, 8_000.0, 79_999.0]:
-        _check_samples_on_rays(atm, h0, mu, skyjax.SkyConfig(shell_count=12))
+        _check_samples_on_rays(atm, h0, mu, Shells(12))
 
 
 def test_ground_hit_ends_at_the_ground(x64):
     atm = alien_atmosphere()
     h0, mu = 5_000.0, np.array([-1.0, -0.5, -0.1])
-    s, t, h = _check_samples_on_rays(atm, h0, mu, skyjax.SkyConfig(shell_count=12))
+    s, t, h = _check_samples_on_rays(atm, h0, mu, Shells(12))
     R = float(atm.bottom_radius_m)
     r0 = R + h0
     t_ground = -r0 * mu - np.sqrt(r0**2 * (mu**2 - 1) + R**2)  # textbook ray-sphere intersection
@@ -75,7 +76,7 @@ def test_ray_below_viewer_crosses_a_shell_twice_and_keeps_its_lowest_point(x64):
     # every shell between h_min and 8 km twice, and the sample list contains h_min itself.
     atm = alien_atmosphere()
     h0, mu = 8_000.0, -0.03
-    config = skyjax.SkyConfig(shell_count=81, shell_placement="uniform")  # shells every 1 km
+    config = Shells(81, "uniform")  # shells every 1 km
     s, t, h = _check_samples_on_rays(atm, h0, np.array([mu]), config)
     R = float(atm.bottom_radius_m)
     h_min = (R + h0) * np.sqrt(1 - mu**2) - R
@@ -94,7 +95,7 @@ def test_viewer_in_space_sees_nothing_or_the_limb(x64):
     r0 = R + h0
     mu_tangent_top = -np.sqrt(1 - (float(atm.top_radius_m) / r0) ** 2)
     mu = np.array([1.0, 0.0, mu_tangent_top + 0.01, mu_tangent_top - 0.005, -1.0])
-    s, t, h = _check_samples_on_rays(atm, h0, mu, skyjax.SkyConfig(shell_count=12))
+    s, t, h = _check_samples_on_rays(atm, h0, mu, Shells(12))
     length = t[:, -1] - t[:, 0]
     assert length[0] == 0 and length[1] == 0 and length[2] == 0  # rays that miss the atmosphere
     assert length[3] > 0 and not bool(s.hits_ground[3])  # through the limb

@@ -29,7 +29,7 @@ def _total(atmosphere, sun_elevation_deg, altitude):
 def test_gradients_are_finite_for_every_parameter(x64, sun_elevation, altitude):
     atm = skyjax.Atmosphere.earth(ozone_absorption=[1e-7, 3e-7, 1e-8])
     grads = jax.grad(_total)(atm, sun_elevation, altitude)
-    for name, g in zip(skyjax._atmosphere._ARRAY_FIELDS, jax.tree_util.tree_leaves(grads)):
+    for name, g in zip(skyjax._atmosphere.ARRAY_FIELDS, jax.tree_util.tree_leaves(grads)):
         assert np.all(np.isfinite(np.asarray(g))), name
 
 

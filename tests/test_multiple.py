@@ -12,7 +12,7 @@ import skyjax
 from helpers import thin_limit_growth, views_from_zenith_azimuth
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_reference.npz")
-MS = skyjax.SkyConfig(multiple_scattering="isotropic")
+MS = skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple())
 
 
 def test_against_disort_all_orders(x64):

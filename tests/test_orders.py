@@ -8,14 +8,14 @@ import pytest
 
 import skyjax
 
-from helpers import thin_limit_growth, views_from_zenith_azimuth
+from helpers import thin_limit_growth, views_from_zenith_azimuth, with_method
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_reference.npz")
 # Five orders carry all but ~0.1 % of the clear sky's radiance (measured: orders 5 -> 8 change the
 # DISORT comparison's median by 0.1 %); 32 directions, turned from sample to sample along each ray.
-ORDERS = skyjax.SkyConfig(orders=5, n_omega=32)
-SMALL = skyjax.SkyConfig(orders=3, shell_count=16, n_omega=16, second_order_table_shape=(8, 16, 8, 8),
-                         second_order_shells=12)
+ORDERS = skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=5, n_omega=32))
+SMALL = skyjax.SkyConfig(shell_count=16, scattering=skyjax.ExactOrders(orders=3, n_omega=16, table_shape=(8, 16, 8, 8),
+                                                                      shells=12))
 
 
 def test_all_orders_match_disort_in_the_plane_parallel_limit(x64):
@@ -45,7 +45,7 @@ def test_all_orders_match_spherical_monte_carlo(x64, albedo, key):
     d = np.load(DATA)
     atm = skyjax.Atmosphere.earth(d["mc_wavelengths_nm"], ground_albedo=albedo)
     views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
-    config = ORDERS.replace(n_omega=64)  # 32 directions: 6 % at the horizon, 3.2 % above it
+    config = with_method(ORDERS, n_omega=64)  # 32 directions: 6 % at the horizon, 3.2 % above it
     L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 10.0), views, config, altitude_m=10.0))
     errors = np.abs(L / d[f"mc_radiance_{key}"] - 1)
     above = d["mc_view_elevation_deg"] >= 1
@@ -70,12 +70,12 @@ def test_energy_is_conserved_over_a_white_ground(x64):
     down = np.stack([s * np.sin(p), s * np.cos(p), -m], axis=-1)
     weights = w_mu[:, None] * m * (2.0 * np.pi / 8)
     sun_elevation = 60.0
-    config = skyjax.SkyConfig(orders=8, shell_count=24, n_omega=32, second_order_table_shape=(12, 24, 12, 8),
-                              second_order_shells=16)
+    config = skyjax.SkyConfig(shell_count=24, scattering=skyjax.ExactOrders(orders=8, n_omega=32, table_shape=(12, 24, 12, 8),
+                                                                            shells=16))
     L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, sun_elevation), down, config, altitude_m=1e5))
     flux = np.einsum("ijl,ij->l", L, weights) / np.sin(np.deg2rad(sun_elevation))
     np.testing.assert_allclose(flux, 1.0, atol=1e-3)
-    L2 = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, sun_elevation), down, config.replace(orders=2), altitude_m=1e5))
+    L2 = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, sun_elevation), down, with_method(config, orders=2), altitude_m=1e5))
     assert np.all(np.einsum("ijl,ij->l", L2, weights) / np.sin(np.deg2rad(sun_elevation)) < 0.97)  # the test can fail
 
 
@@ -83,7 +83,7 @@ def test_third_order_grows_as_the_cube_of_the_coefficients(x64):
     # In the optically thin limit order k is proportional to the k-th power of the scattering
     # coefficients: doubling them multiplies order 3 (orders 1-3 minus orders 1-2) by 8, to O(tau)
     # (tau ~ 1e-3 here: within 2 %). The ground is black, so no reflection adds a lower power.
-    np.testing.assert_allclose(thin_limit_growth(SMALL, SMALL.replace(orders=2)), 8.0, rtol=0.02)
+    np.testing.assert_allclose(thin_limit_growth(SMALL, with_method(SMALL, orders=2)), 8.0, rtol=0.02)
 
 
 def test_ground_reflection_brightens_the_sky_in_proportion_to_the_albedo(x64):
@@ -96,7 +96,7 @@ def test_ground_reflection_brightens_the_sky_in_proportion_to_the_albedo(x64):
 
     def sky(albedo, orders):
         atm = skyjax.Atmosphere.earth(ground_albedo=albedo)
-        return np.asarray(skyjax.radiance(atm, sun, views, SMALL.replace(orders=orders)))
+        return np.asarray(skyjax.radiance(atm, sun, views, with_method(SMALL, orders=orders)))
 
     for orders in (2, 3):
         gain = [sky(a, orders) - sky(0.0, orders) for a in (0.2, 0.4)]
@@ -115,7 +115,7 @@ def test_orders_converge_faster_for_a_clear_sky_than_a_hazy_one(x64):
     sun = skyjax.sun_direction(0.0, 30.0)
     ratios = {}
     for name, atm in [("clear", skyjax.Atmosphere.earth(ground_albedo=0.0)), ("hazy", skyjax.Atmosphere.hazy(ground_albedo=0.0))]:
-        total = [np.asarray(skyjax.radiance(atm, sun, views, SMALL.replace(orders=n))) for n in (1, 2, 3, 4)]
+        total = [np.asarray(skyjax.radiance(atm, sun, views, with_method(SMALL, orders=n))) for n in (1, 2, 3, 4)]
         increments = [np.median(np.abs(b - a) / total[-1]) for a, b in zip(total, total[1:])]
         assert increments[0] > increments[1] > increments[2] > 0, (name, increments)
         ratios[name] = increments[2] / increments[1]

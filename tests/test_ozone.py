@@ -9,7 +9,7 @@ import pytest
 
 import skyjax
 from skyjax._ozone import OZONE_CROSS_SECTION_RANGE_NM, ozone_cross_section_table, ozone_profile_area, tent_area
-from skyjax._transmittance import compute_column_to_top
+from skyjax._rays import column_to_top
 
 from conftest import alien_atmosphere
 from helpers import central_difference
@@ -94,7 +94,7 @@ def test_vertical_column_is_the_dobson_amount(x64, center, expected_area):
     # geometry) by direct quadrature equals the tent's area, so the absorber column is D DU. 4096
     # trapezoid steps leave < 1e-4 relative (the kinks of the tent: measured 2e-6 at 1024 steps).
     atm = skyjax.with_ozone_column(skyjax.Atmosphere.earth([600.0], ozone_center_m=center), 275.0)
-    column = jax.jit(compute_column_to_top, static_argnums=3)(atm, jnp.asarray(0.0), jnp.asarray(1.0), 4096)[2]  # [m]
+    column = jax.jit(column_to_top, static_argnums=3)(atm, jnp.asarray(0.0), jnp.asarray(1.0), 4096)[2]  # [m]
     assert float(ozone_profile_area(atm)) == pytest.approx(expected_area, rel=1e-9)
     assert float(column) == pytest.approx(expected_area, rel=1e-4)
     molecules = float(column * atm.ozone_absorption[0] / skyjax.ozone_cross_section(600.0))

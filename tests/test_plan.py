@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import skyjax
-from skyjax._plan import _bracket, _load_model
+from skyjax._plan import bracket, load_model
 from skyjax._sky import map_directions
 
 HERE = os.path.dirname(__file__)
@@ -89,7 +89,7 @@ def test_plan_is_not_trivially_the_most_expensive():
 
 
 def random_scenes(n, seed=0):
-    model = _load_model()
+    model = load_model()
     g = model["grid"]
     rng = np.random.default_rng(seed)
     for _ in range(n):
@@ -143,15 +143,15 @@ def test_wider_scene_never_predicts_less():
 
 def test_bracket():
     grid = [0.0, 1.0, 8.0]
-    assert _bracket(grid, 0.0, 0.0) == [0]
-    assert _bracket(grid, 0.5, 0.5) == [0, 1]
-    assert _bracket(grid, 1.0, 1.0) == [1]
-    assert _bracket(grid, 0.5, 2.0) == [0, 1, 2]
-    assert _bracket(grid, 8.0, 8.0) == [2]
+    assert bracket(grid, 0.0, 0.0) == [0]
+    assert bracket(grid, 0.5, 0.5) == [0, 1]
+    assert bracket(grid, 1.0, 1.0) == [1]
+    assert bracket(grid, 0.5, 2.0) == [0, 1, 2]
+    assert bracket(grid, 8.0, 8.0) == [2]
 
 
 def test_on_grid_prediction_is_the_measured_value():
-    model = _load_model()
+    model = load_model()
     g = model["grid"]
     c = model["candidates"][3]
     scene = skyjax.Scene(sun_elevation_deg_range=(10.0, 10.0), aerosol_density_range=(1.0, 1.0), viewer_altitude_m=10.0,
@@ -167,9 +167,14 @@ def test_model_is_current():
     def as_json(config):
         return json.loads(json.dumps(config.to_dict()))
 
-    for c in _load_model()["candidates"]:
-        assert as_json(skyjax.candidate_config(c["name"])) == c["config"], c["name"]
-    assert as_json(skyjax.SkyConfig.preset("reference")) == _load_model()["reference_config"]
+    # The model stores what was measured in the configuration dictionaries of its day: they must
+    # read back as today's candidates and reference (SkyConfig.from_dict reads older layouts).
+
+    for c in load_model()["candidates"]:
+        assert skyjax.candidate_config(c["name"]) == skyjax.SkyConfig.from_dict(c["config"]), c["name"]
+    assert skyjax.SkyConfig.preset("reference") == skyjax.SkyConfig.from_dict(load_model()["reference_config"])
+    assert as_json(skyjax.SkyConfig.from_dict(as_json(skyjax.SkyConfig.preset("reference")))) == as_json(
+        skyjax.SkyConfig.preset("reference"))
 
 
 def test_times_grow_with_wavelengths():

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import skyjax
-from skyjax._sky import TRACE_COUNTS
+from skyjax._sky import sky_map_body
 
 from conftest import alien_atmosphere
 from helpers import central_difference, views_from_zenith_azimuth
@@ -128,13 +128,13 @@ def test_new_sun_or_aerosol_density_does_not_retrace():
     atm = skyjax.Atmosphere.earth()
     config = skyjax.SkyConfig(map_shape=(8, 12), shell_count=10)
     skyjax.sky_map(atm, skyjax.sun_direction(0.0, 30.0), config).radiance.block_until_ready()
-    before = TRACE_COUNTS["sky_map"]
+    before = eqx.debug.get_num_traces(sky_map_body)
     for elevation, density in [(10.0, 1.0), (-3.0, 2.0), (60.0, 0.0)]:
         new = eqx.tree_at(lambda a: a.aerosol_density, atm, jnp.asarray(density))
         skyjax.sky_map(new, skyjax.sun_direction(123.0, elevation), config, altitude_m=500.0 + elevation).radiance.block_until_ready()
-    assert TRACE_COUNTS["sky_map"] == before
+    assert eqx.debug.get_num_traces(sky_map_body) == before
     skyjax.sky_map(atm, skyjax.sun_direction(0.0, 30.0), config.replace(shell_count=11))
-    assert TRACE_COUNTS["sky_map"] == before + 1  # a new static config does compile
+    assert eqx.debug.get_num_traces(sky_map_body) == before + 1  # a new static config does compile
 
 
 def test_radiance_equals_sky_map_on_its_grid():

@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 
 import skyjax
 
-from helpers import views_from_zenith_azimuth
+from helpers import views_from_zenith_azimuth, with_method
 
 EPS_RAD = 1e-4
 VIEWS = skyjax.direction(
@@ -47,8 +47,7 @@ def test_sun_elevations_and_viewer_altitudes(sun_elevation):
 )
 def test_extreme_parameters_with_multiple_scattering(change):
     atm = skyjax.Atmosphere.earth(**change)
-    config = SMALL.replace(multiple_scattering="isotropic", multiple_scattering_shape=(6, 8),
-                           multiple_scattering_directions=8, multiple_scattering_shells=6)
+    config = SMALL.replace(scattering=skyjax.IsotropicMultiple(table_shape=(6, 8), directions=8, shells=6))
     for elevation in [45.0, -0.25, -6.0]:
         sun = skyjax.sun_direction(0.0, elevation)
         assert _finite_nonnegative(skyjax.radiance(atm, sun, VIEWS, config))
@@ -106,12 +105,11 @@ def test_random_valid_skies_are_finite_and_non_negative(aerosol, rayleigh_height
     assert _finite_nonnegative(L)
 
 
-SECOND = skyjax.SkyConfig(orders=2, shell_count=8, n_omega=8, second_order_table_shape=(6, 8, 6, 4), second_order_shells=6)
-ISOTROPIC = SMALL.replace(multiple_scattering="isotropic", multiple_scattering_shape=(6, 8),
-                          multiple_scattering_directions=8, multiple_scattering_shells=6)
+SECOND = skyjax.SkyConfig(shell_count=8, scattering=skyjax.ExactOrders(orders=2, n_omega=8, table_shape=(6, 8, 6, 4), shells=6))
+ISOTROPIC = SMALL.replace(scattering=skyjax.IsotropicMultiple(table_shape=(6, 8), directions=8, shells=6))
 
 
-FOURTH = SECOND.replace(orders=4)
+FOURTH = with_method(SECOND, orders=4)
 
 
 # Four orders (72 s, mostly compiling their gradient) run with SKYJAX_SLOW_TESTS=1.
@@ -187,7 +185,7 @@ def test_exact_orders_with_the_sun_near_the_zenith_are_finite():
     from skyjax._sky import map_directions
 
     dirs = map_directions(views, jnp.float32)[2]
-    config = SECOND.replace(orders=3, n_omega=6, shell_count=12)
+    config = with_method(SECOND, orders=3, n_omega=6).replace(shell_count=12)
     for aerosol in (0.0,):  # the aerosol's phase is computed (and was NaN) even without aerosol
         atm = skyjax.Atmosphere.earth(aerosol_density=aerosol, ground_albedo=0.3)
         for elevation in (89.99,):

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 import skyjax
-from skyjax._sky import TRACE_COUNTS
+import equinox as eqx
+from skyjax._sky import radiance_body, radiance_from_tables_body, sky_tables_body
 
 from helpers import views_from_zenith_azimuth
 
 VIEWS = views_from_zenith_azimuth(np.array([0.0, 45.0, 85.0, 100.0])[:, None], np.array([0.0, 90.0, 180.0])[None, :])
 SINGLE = skyjax.SkyConfig(shell_count=12, map_shape=(6, 8))
-ISOTROPIC = SINGLE.replace(multiple_scattering="isotropic", multiple_scattering_shape=(8, 8), multiple_scattering_directions=16,
-                           multiple_scattering_shells=8)
+ISOTROPIC = SINGLE.replace(scattering=skyjax.IsotropicMultiple(table_shape=(8, 8), directions=16, shells=8))
 
 
 # sky_tables keeps whatever precompute_tables builds (the exact orders' tables too) and
@@ -38,13 +38,17 @@ def test_sky_map_from_tables_equals_sky_map():
 
 def test_tables_are_built_once_and_new_suns_do_not_recompile():
     atm = skyjax.Atmosphere.earth()
-    before = TRACE_COUNTS.copy()
+    def traces():
+        return {f.__name__: eqx.debug.get_num_traces(f) for f in (sky_tables_body, radiance_from_tables_body, radiance_body)}
+
+    before = traces()
     tables = skyjax.sky_tables(atm, ISOTROPIC)
     for elevation in (5.0, 25.0, 60.0):
         jax.block_until_ready(skyjax.radiance_from_tables(tables, skyjax.sun_direction(0.0, elevation), VIEWS, altitude_m=elevation))
-    assert TRACE_COUNTS["sky_tables"] - before["sky_tables"] <= 1
-    assert TRACE_COUNTS["radiance_from_tables"] - before["radiance_from_tables"] <= 1
-    assert TRACE_COUNTS["radiance"] == before["radiance"]
+    after = traces()
+    assert after["sky_tables_body"] - before["sky_tables_body"] <= 1
+    assert after["radiance_from_tables_body"] - before["radiance_from_tables_body"] <= 1
+    assert after["radiance_body"] == before["radiance_body"]
 
 
 def test_gradient_through_the_tables_equals_the_one_call_gradient():
@@ -69,7 +73,7 @@ def test_bad_input_is_named():
     tables = skyjax.sky_tables(atm, SINGLE)
     with pytest.raises(TypeError, match="tables must be a skyjax.SkyTables"):
         skyjax.radiance_from_tables(atm, skyjax.sun_direction(0.0, 10.0), VIEWS)
-    with pytest.raises(ValueError, match="sun_direction must be a unit vector"):
+    with pytest.raises(ValueError, match="sun_direction must be a finite unit ENU vector"):
         skyjax.radiance_from_tables(tables, jnp.array([0.0, 0.0, 2.0]), VIEWS)
     with pytest.raises(ValueError, match="altitude_m must be finite and >= 0"):
         skyjax.sky_map_from_tables(tables, skyjax.sun_direction(0.0, 10.0), altitude_m=-5.0)

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 import skyjax
+from skyjax._atmosphere import extinction_per_species
+from skyjax._rays import column_to_top
 from skyjax._transmittance import (
     altitude_mu_from_uv,
-    compute_column_to_top,
     lookup_column_to_top,
     transmittance_table,
     uv_from_altitude_mu,
@@ -25,7 +26,7 @@ def _vertical_column(h, H, top):
 def test_vertical_column_closed_form_direct(x64):
     atm = alien_atmosphere(ozone_center_m=30_000.0, ozone_half_width_m=10_000.0)
     h = jnp.array([0.0, 1_500.0, 20_000.0, 79_000.0])
-    column = np.asarray(compute_column_to_top(atm, h, jnp.ones_like(h), 64))
+    column = np.asarray(column_to_top(atm, h, jnp.ones_like(h), 64))
     top = 80_000.0
     np.testing.assert_allclose(column[:, 0], _vertical_column(np.asarray(h), 11_000.0, top), rtol=1e-10)
     np.testing.assert_allclose(column[:, 1], _vertical_column(np.asarray(h), 2_000.0, top), rtol=1e-10)
@@ -41,7 +42,7 @@ def test_vertical_transmittance_from_table(dtype64):
     with jax.enable_x64(dtype64):
         atm = alien_atmosphere()
         config = skyjax.SkyConfig()
-        table = transmittance_table(atm, config)
+        table = transmittance_table(atm, config.transmittance_shape, config.transmittance_steps)
         h = jnp.array([0.0, 700.0, 5_000.0, 33_333.0])
         column = np.asarray(lookup_column_to_top(table, atm, h, jnp.ones_like(h)))
         top = 80_000.0
@@ -83,13 +84,13 @@ def test_table_lookup_matches_direct_integration(x64, jit):
     mu = np.concatenate([rng.uniform(0.05, 1, 200), [1.0, 0.5, 0.8]])
 
     def both(atm, h, mu):
-        table = transmittance_table(atm, config)
-        return lookup_column_to_top(table, atm, h, mu), compute_column_to_top(atm, h, mu, 512)
+        table = transmittance_table(atm, config.transmittance_shape, config.transmittance_steps)
+        return lookup_column_to_top(table, atm, h, mu), column_to_top(atm, h, mu, 512)
 
     f = jax.jit(both) if jit else both
     looked, direct = (np.asarray(x) for x in f(atm, jnp.asarray(h), jnp.asarray(mu)))
-    tau_l = looked @ np.asarray(skyjax._atmosphere.extinction_per_species(atm))
-    tau_d = direct @ np.asarray(skyjax._atmosphere.extinction_per_species(atm))
+    tau_l = looked @ np.asarray(extinction_per_species(atm))
+    tau_d = direct @ np.asarray(extinction_per_species(atm))
     # Same interpolation error as above (up to 3e-3 of the optical depth), at most 3e-4 in transmittance.
     np.testing.assert_allclose(np.exp(-tau_l), np.exp(-tau_d), atol=3e-4)
     assert np.all(looked[-3:] < 1.0)
