@@ -175,7 +175,8 @@ def tables_once():
     """One call (tables and view rays) against a render from tables built once (new sun only)."""
     atm = skyjax.Atmosphere.earth()
     out = []
-    for name, config in (("isotropic, 40 shells", BASE), ("orders 5, n_omega 15, normalized (preset high)", skyjax.SkyConfig.preset("high"))):
+    for name, config in (("isotropic, 40 shells", BASE),
+                         ("orders 5, n_omega 15, normalized (preset high)", skyjax.SkyConfig.preset("high"))):
         slow = config.orders >= 2
         one = time_jitted(lambda a, s: skyjax.sky_map(a, s, config).radiance, atm, SUN, repeats=3 if slow else 15, warmup=1)
         tables = skyjax.sky_tables(atm, config)

@@ -55,8 +55,10 @@ def jit_section():
 Time grows as size^k with k = {e['map pixels']:.2f} for map pixels (480 to 30 720), {e['shells']:.2f} for
 shells (10 to 160), {e['wavelengths']:.2f} for wavelengths (1 to 32: a fixed cost per sample point is
 shared), {e['multiple-scattering directions']:.2f} for the multiple-scattering table's directions (16 to 128, on top of
-the view rays' fixed cost) and {e['second-order n_omega']:.2f} for the second order's `n_omega` (6 to 36). XLA counts {b['seed_flops'] / 1e6:.0f} MFLOP for the order-1 seed workload,
-{b['seed_achieved_flop_per_s'] / 1e9:.1f} GFLOP/s achieved, {100 * b['seed_fraction_of_peak']:.1f} % of this CPU's measured float32 matmul rate
+the view rays' fixed cost) and {e['second-order n_omega']:.2f} for the second order's `n_omega` (6 to 36). \
+XLA counts {b['seed_flops'] / 1e6:.0f} MFLOP for the order-1 seed workload,
+{b['seed_achieved_flop_per_s'] / 1e9:.1f} GFLOP/s achieved, {100 * b['seed_fraction_of_peak']:.1f} % of this CPU's \
+measured float32 matmul rate
 ({b['matmul_peak_flop_per_s'] / 1e9:.0f} GFLOP/s): the work is element-wise (exponentials, gathers from the tables), bound by
 memory passes, not by arithmetic. A new sun angle or aerosol density retraced
 {b['retraces_for_new_sun_and_density']} times. On two cores a batch gains little over a loop (the table is shared; the maps
@@ -132,7 +134,8 @@ def resolution_section():
             out.append(f"| none (every pixel's ray) | {ms(r['timing'])} | — | — | — |")
         else:
             e = r["error"]
-            out.append(f"| {r['map_shape'][0]} x {r['map_shape'][1]} | {ms(r['timing'])} | {e['median']:.2g} | {e['p95']:.2g} | {e['max']:.2g} |")
+            out.append(f"| {r['map_shape'][0]} x {r['map_shape'][1]} | {ms(r['timing'])} | "
+                       f"{e['median']:.2g} | {e['p95']:.2g} | {e['max']:.2g} |")
     out += ["", "| table (isotropic configuration, 512 views) | steady [ms] | median vs finest | max |", "|---|---|---|---|"]
     for name, rows in b["tables"].items():
         for r in rows:

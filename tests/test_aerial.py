@@ -117,7 +117,9 @@ def test_path_splits_additively(x64, elevation_deg):
     first = skyjax.aerial_perspective(atm, jnp.asarray(sun), jnp.asarray(view), d1, CONFIG, altitude_m=h0)
     h1, basis = _local_frame(view, h0, d1, R)
     second = skyjax.aerial_perspective(atm, jnp.asarray(basis @ sun), jnp.asarray(basis @ view), d2, CONFIG, altitude_m=h1)
-    tau = lambda a: -np.log(np.asarray(a.transmittance))
+    def tau(a):
+        return -np.log(np.asarray(a.transmittance))
+
     np.testing.assert_allclose(tau(whole), tau(first) + tau(second), rtol=2e-4)
     combined = np.asarray(first.inscattered) + np.asarray(first.transmittance) * np.asarray(second.inscattered)
     np.testing.assert_allclose(whole.inscattered, combined, rtol=2e-4)

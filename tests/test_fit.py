@@ -197,8 +197,9 @@ def test_residual_jacobian_matches_finite_differences(x64):
 
 def test_map_model_recovers_the_aerosol_from_traced_data():
     # Data traced ray by ray, the model interpolated from a sky map over the whole sphere
-    # (model="map", 48 x 96 nodes; 24 x 48 biases the density by 4 %): the fit still recovers the aerosol density within the 2 %, with the
-    # map's interpolation error (about 1 % near the sun) in the residual.
+    # (model="map", 48 x 96 nodes; 24 x 48 biases the density by 4 %): the fit still recovers the
+    # aerosol density within the 2 %, with the map's interpolation error (about 1 % near
+    # the sun) in the residual.
     measured = synthetic(1000.0, seed=3)
     config = CONFIG.replace(map_shape=(48, 96), elevation_range_deg=(-90.0, 90.0))
     r = skyjax.fit(alien_atmosphere(**{**TRUTH, "aerosol_density": 3.0}), SUN, VIEWS, measured, config,

@@ -47,7 +47,8 @@ def test_disk_integrates_to_the_transmitted_irradiance(x64, radius):
     # below 1.3e-4 from 201^2 to 801^2 cells; the solid angle of a cell is dx dy cos^3(theta) (a
     # correction of 1e-4 at 0.02 rad, included). Without the 1 / m normalisation it would be 25 % off.
     sun = np.array([0.3, -0.4, np.sqrt(1 - 0.25)])
-    e1 = np.cross(sun, [0.0, 0.0, 1.0]); e1 /= np.linalg.norm(e1)
+    e1 = np.cross(sun, [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
     e2 = np.cross(sun, e1)
     x = np.linspace(-1.2, 1.2, 401) * radius
     dx = x[1] - x[0]
