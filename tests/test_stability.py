@@ -1,6 +1,5 @@
 """Hard cases stay finite, non-negative and differentiable; images have no seams."""
 
-import os
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -114,8 +113,8 @@ ISOTROPIC = SMALL.replace(multiple_scattering="isotropic", multiple_scattering_s
 FOURTH = SECOND.replace(orders=4)
 
 
-# Four orders (72 s, mostly compiling their gradient) run with SKYJAX_SLOW_TESTS=1.
-@pytest.mark.parametrize("config", [SECOND, ISOTROPIC] + ([FOURTH] if os.environ.get("SKYJAX_SLOW_TESTS") else []))
+# Four orders (72 s, mostly compiling their gradient) are marked slow.
+@pytest.mark.parametrize("config", [SECOND, ISOTROPIC, pytest.param(FOURTH, marks=pytest.mark.slow)])
 def test_higher_orders_at_twilight_and_from_space(config):
     atm = skyjax.Atmosphere.earth()
 
