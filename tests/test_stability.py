@@ -23,18 +23,22 @@ def _finite_nonnegative(x):
     return bool(np.all(np.isfinite(x)) and np.all(x >= 0))
 
 
+def _total_small(a, sun, altitude):
+    return jnp.sum(skyjax.radiance(a, sun, VIEWS, SMALL, altitude_m=altitude))
+
+
+# The sun is an argument (as radiance receives it), not a constant of each case's program: one
+# compile serves the six elevations (it was one each, 75 s in all).
+_GRAD_SMALL = jax.jit(jax.grad(_total_small))
+
+
 @pytest.mark.parametrize("sun_elevation", [90.0, 0.0, -0.25, -6.0, -12.0, -18.0])
 def test_sun_elevations_and_viewer_altitudes(sun_elevation):
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(30.0, sun_elevation)
-
-    def total(a, altitude):
-        return jnp.sum(skyjax.radiance(a, sun, VIEWS, SMALL, altitude_m=altitude))
-
-    grad = jax.jit(jax.grad(total))
     for altitude in [0.0, 10.0, 8_000.0, 60_000.0, 100_000.0, 1_000_000.0]:
         assert _finite_nonnegative(skyjax.radiance(atm, sun, VIEWS, SMALL, altitude_m=altitude)), altitude
-        g = grad(atm, altitude)
+        g = _GRAD_SMALL(atm, sun, altitude)
         assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g)), altitude
 
 
@@ -133,7 +137,10 @@ def test_higher_orders_at_twilight_and_from_space(config):
 
 # Four orders read the same tables and gathering as the second order (test_orders checks their
 # float64 physics); in float32 vs float64 the second order and the isotropic table are checked.
-@pytest.mark.parametrize("config", [SECOND, ISOTROPIC], ids=["second order", "isotropic"])
+# The second order (12 s) is slow: the isotropic table keeps the check in the default run, and the
+# exact orders run in float32 there (finite, non-negative) in test_higher_orders_at_twilight_and_from_space
+# and test_exact_orders_with_the_sun_near_the_zenith_are_finite.
+@pytest.mark.parametrize("config", [pytest.param(SECOND, marks=pytest.mark.slow), ISOTROPIC], ids=["second order", "isotropic"])
 def test_higher_orders_float32_agrees_with_float64(config):
     # Same tolerance as single scattering (1e-4 relative): the tables add interpolation, not
     # cancellation.
