@@ -9,6 +9,9 @@ import skyjax
 from skyjax._cli import main
 
 
+# 28 s (the default 256 x 512 map, 40 shells): slow. The render path, EXR and PNG output are kept in
+# the default run by the smaller renders below.
+@pytest.mark.slow
 def test_render_with_no_options_writes_exr_and_png(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["render"]) == 0

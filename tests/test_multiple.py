@@ -65,6 +65,12 @@ def test_ground_albedo_brightens_the_lower_sky_and_the_ground():
     assert gain[horizon].mean() > gain[zenith].mean() > 1.0
 
 
+# 21 s: slow. test_stability keeps gradients through the isotropic table finite in the default run
+# (test_extreme_parameters_with_multiple_scattering: 11 atmospheres, suns 45 to -6 deg, horizon
+# views; test_higher_orders_at_twilight_and_from_space), and
+# test_ground_albedo_brightens_the_lower_sky_and_the_ground that a brighter ground brightens the sky
+# (the sign of the albedo gradient checked here).
+@pytest.mark.slow
 def test_gradients_finite_with_multiple_scattering(x64):
     atm = skyjax.Atmosphere.earth()
     views = views_from_zenith_azimuth(np.array([0.0, 89.9, 90.1, 180.0]), np.array([0.0, 90.0, 180.0, 0.0]))

@@ -18,6 +18,10 @@ SMALL = skyjax.SkyConfig(orders=3, shell_count=16, n_omega=16, second_order_tabl
                          second_order_shells=12)
 
 
+# 41 s in the default run: slow. The default run keeps the exact orders' accuracy against the
+# spherical Monte Carlo (test_all_orders_match_spherical_monte_carlo, same ORDERS) and the DISORT
+# data against the isotropic table (test_multiple) and single scattering (test_single).
+@pytest.mark.slow
 def test_all_orders_match_disort_in_the_plane_parallel_limit(x64):
     # DISORT (96 streams, all orders, black ground) for sun zenith 0-60 and view zenith 0-80 deg.
     # The bounds are the 1 % (median) and 3 % (maximum) that the method must reach; measured with
@@ -79,6 +83,9 @@ def test_energy_is_conserved_over_a_white_ground(x64):
     assert np.all(np.einsum("ijl,ij->l", L2, weights) / np.sin(np.deg2rad(sun_elevation)) < 0.97)  # the test can fail
 
 
+# 17 s: slow. The thin-limit growth stays in the default run for order 2 (test_second) and the
+# isotropic table (test_multiple); order 3's accuracy through the all-orders Monte Carlo above.
+@pytest.mark.slow
 def test_third_order_grows_as_the_cube_of_the_coefficients(x64):
     # In the optically thin limit order k is proportional to the k-th power of the scattering
     # coefficients: doubling them multiplies order 3 (orders 1-3 minus orders 1-2) by 8, to O(tau)
@@ -108,6 +115,9 @@ def test_ground_reflection_brightens_the_sky_in_proportion_to_the_albedo(x64):
             np.testing.assert_allclose(gain[1][3], 2.0 * gain[0][3], rtol=1e-6)
 
 
+# 14 s: slow. The default run keeps the orders' convergence in test_energy_is_conserved_over_a_white_ground
+# (8 orders conserve energy to 1e-3, 2 orders miss by more than 3 %) and the all-orders Monte Carlo.
+@pytest.mark.slow
 def test_orders_converge_faster_for_a_clear_sky_than_a_hazy_one(x64):
     # The contribution of each order falls geometrically (each order is the previous one scattered
     # again, a fraction ~ the optical depth); the hazy sky (8x aerosol) has the larger ratio.

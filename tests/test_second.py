@@ -36,6 +36,9 @@ def test_second_order_grows_as_the_square_of_the_coefficients(x64):
     np.testing.assert_allclose(thin_limit_growth(config, config.replace(orders=1)), 4.0, rtol=0.02)
 
 
+# 27 s (five direction counts compiled): slow. The default run keeps the second order's accuracy at
+# 64 directions against the Monte Carlo order-two tally (above).
+@pytest.mark.slow
 def test_error_falls_with_the_number_of_sampling_directions(x64):
     # The paper's study: the error of the second order against a high direction count (here 256)
     # falls as n_omega grows.
@@ -53,6 +56,9 @@ def test_error_falls_with_the_number_of_sampling_directions(x64):
     assert errors[0] > errors[1] > errors[2], errors
 
 
+# 32 s: slow. test_stability's test_higher_orders_at_twilight_and_from_space keeps gradients of the
+# second order finite in the default run, at harder suns (0 to -18 deg) with the same horizon views.
+@pytest.mark.slow
 def test_second_order_gradients_are_finite(x64):
     atm = skyjax.Atmosphere.earth()
     views = views_from_zenith_azimuth(np.array([0.0, 89.5, 90.5]), np.array([0.0, 90.0, 180.0]))

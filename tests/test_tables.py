@@ -47,16 +47,19 @@ def test_tables_are_built_once_and_new_suns_do_not_recompile():
     assert TRACE_COUNTS["radiance"] == before["radiance"]
 
 
-def test_gradient_through_the_tables_equals_the_one_call_gradient():
+# The single-scattering configuration (its transmittance table depends on the aerosol) keeps the
+# check in the default run; through the isotropic table too it costs 22 s: slow.
+@pytest.mark.parametrize("config", [SINGLE, pytest.param(ISOTROPIC, marks=pytest.mark.slow)], ids=["single", "isotropic"])
+def test_gradient_through_the_tables_equals_the_one_call_gradient(config):
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(0.0, 15.0)
 
     def via_tables(density):
         a = skyjax.Atmosphere.earth(aerosol_density=density)
-        return jnp.sum(skyjax.radiance_from_tables(skyjax.sky_tables(a, ISOTROPIC), sun, VIEWS))
+        return jnp.sum(skyjax.radiance_from_tables(skyjax.sky_tables(a, config), sun, VIEWS))
 
     def one_call(density):
-        return jnp.sum(skyjax.radiance(skyjax.Atmosphere.earth(aerosol_density=density), sun, VIEWS, ISOTROPIC))
+        return jnp.sum(skyjax.radiance(skyjax.Atmosphere.earth(aerosol_density=density), sun, VIEWS, config))
 
     g_tables, g_call = jax.grad(via_tables)(1.0), jax.grad(one_call)(1.0)
     assert np.isfinite(g_tables) and g_tables != 0.0
