@@ -60,8 +60,8 @@ def measured_errors(config, dtype, scenes, ozone_du, map_shape):
 
 # (metric, target): loose enough that the chosen programs stay cheap in CI (an isotropic table and
 # three exact orders), tight enough to need exact orders at two scenes, and every held-out scene
-# gets a plan. ("p95", 0.20) also holds (orders 3 to 6, 85 s: run it with SKYJAX_SLOW_TESTS=1).
-CASES = [("max", 0.50)] + ([("p95", 0.20)] if os.environ.get("SKYJAX_SLOW_TESTS") else [])
+# gets a plan. ("p95", 0.20) also holds (orders 3 to 6, 85 s: marked slow).
+CASES = [("max", 0.50), pytest.param("p95", 0.20, marks=pytest.mark.slow)]
 
 
 @pytest.mark.parametrize("metric,target", CASES)
@@ -189,8 +189,10 @@ def test_times_grow_with_wavelengths():
     (dict(metric="mean"), "metric must be one of"),
     (dict(calls=0), "calls must be"),
     (dict(scene=skyjax.Scene(sun_elevation_deg_range=(-10.0, 30.0))), r"sun_elevation_deg_range must lie in \[-4, 90\]"),
-    (dict(scene=skyjax.Scene(sun_elevation_deg_range=(0.0, 90.0), aerosol_density_range=(0.0, 20.0))), r"aerosol_density_range must lie in \[0, 8\]"),
-    (dict(scene=skyjax.Scene(sun_elevation_deg_range=(0.0, 90.0), wavelengths_nm=(350.0, 550.0))), r"wavelengths_nm must lie in \[380, 800\]"),
+    (dict(scene=skyjax.Scene(sun_elevation_deg_range=(0.0, 90.0), aerosol_density_range=(0.0, 20.0))),
+     r"aerosol_density_range must lie in \[0, 8\]"),
+    (dict(scene=skyjax.Scene(sun_elevation_deg_range=(0.0, 90.0), wavelengths_nm=(350.0, 550.0))),
+     r"wavelengths_nm must lie in \[380, 800\]"),
     (dict(scene=skyjax.Scene(sun_elevation_deg_range=(0.0, 90.0), viewer_altitude_m=20_000.0)), "viewer_altitude_m must lie in"),
     (dict(scene=skyjax.Scene(sun_elevation_deg_range=(0.0, 90.0), ground_albedo_max=0.8)), "ground_albedo_max must be <= 0.3"),
     (dict(scene=skyjax.Scene(sun_elevation_deg_range=(0.0, 90.0), output="irradiance")), "output must be 'sky_image'"),
