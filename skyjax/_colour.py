@@ -77,7 +77,7 @@ def spectrum_to_xyz_matrix(wavelengths_nm) -> np.ndarray:
     order = np.argsort(wl)
     # Interpolation weights of each sample at each CMF wavelength: interpolate the unit vectors.
     basis = np.eye(wl.size)[order]
-    weights = np.stack([np.interp(cmf_wl, wl[order], basis[:, l]) for l in range(wl.size)], axis=1)
+    weights = np.stack([np.interp(cmf_wl, wl[order], basis[:, k]) for k in range(wl.size)], axis=1)
     step = np.gradient(cmf_wl)  # 5 nm; trapezoid-like weights at the ends
     return weights.T @ (cmf * step[:, None])
 

@@ -609,7 +609,8 @@ def fit(
     rows = np.flatnonzero(flat_valid.any(axis=1))
     padded = int(math.ceil(len(rows) / _PAD) * _PAD)
     pad = padded - len(rows)
-    packed_views = np.concatenate([flat_views[rows] / norms.reshape(-1)[rows, None], np.repeat(flat_views[rows[:1]] / norms.reshape(-1)[rows[:1], None], pad, axis=0)])
+    unit_views = flat_views[rows] / norms.reshape(-1)[rows, None]
+    packed_views = np.concatenate([unit_views, np.repeat(unit_views[:1], pad, axis=0)])
     packed_valid = np.concatenate([flat_valid[rows], np.zeros((pad, channels), dtype=bool)])
     packed_data = np.where(packed_valid, np.concatenate([flat_data[rows], np.ones((pad, channels))]), 1.0)
     weights = packed_valid.astype(np.float64)

@@ -27,7 +27,8 @@ def test_no_import_inside_a_function_body():
     for name in sorted(os.listdir(PACKAGE)):
         if not name.endswith(".py"):
             continue
-        tree = ast.parse(open(os.path.join(PACKAGE, name)).read())
+        with open(os.path.join(PACKAGE, name)) as f:
+            tree = ast.parse(f.read())
         for node in ast.walk(tree):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 inner = [n for n in ast.walk(node) if isinstance(n, (ast.Import, ast.ImportFrom))]
