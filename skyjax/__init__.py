@@ -20,102 +20,224 @@ Conventions: lengths in metres, coefficients in 1/m, wavelengths in nm, angles i
 is kept apart) and, by default, relative: 1/sr per unit extraterrestrial solar irradiance.
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from __future__ import annotations
 
-from ._aerial import (
-    AerialPerspective as AerialPerspective,
-    aerial_perspective as aerial_perspective,
-    haze_image as haze_image,
-)
-from ._atmosphere import Atmosphere as Atmosphere
-from ._batch import (
-    render_batch as render_batch,
-    sky_map_batch as sky_map_batch,
-    stack_atmospheres as stack_atmospheres,
-)
-from ._camera import PinholeCamera as PinholeCamera
-from ._colour import (
-    linear_srgb_from_spectrum as linear_srgb_from_spectrum,
-    linear_srgb_from_xyz as linear_srgb_from_xyz,
-    luminance as luminance,
-    solar_irradiance as solar_irradiance,
-    spectrum_to_linear_srgb_matrix as spectrum_to_linear_srgb_matrix,
-    spectrum_to_xyz_matrix as spectrum_to_xyz_matrix,
-    xyz_from_spectrum as xyz_from_spectrum,
-)
-from ._config import EFFECTS as EFFECTS, PRESETS as PRESETS, SkyConfig as SkyConfig
-from ._fit import (
-    FIT_PARAMETERS as FIT_PARAMETERS,
-    FitError as FitError,
-    FitResult as FitResult,
-    FitWarning as FitWarning,
-    camera_directions as camera_directions,
-    fit as fit,
-)
-from ._geometry import (
-    azimuth_elevation as azimuth_elevation,
-    direction as direction,
-    sun_direction as sun_direction,
-)
-from ._methods import (
-    ExactOrders as ExactOrders,
-    IsotropicMultiple as IsotropicMultiple,
-    ScatteringMethod as ScatteringMethod,
-    SingleScattering as SingleScattering,
-)
-from ._ozone import (
-    DOBSON_UNIT_PER_M2 as DOBSON_UNIT_PER_M2,
-    STANDARD_OZONE_COLUMN_DU as STANDARD_OZONE_COLUMN_DU,
-    ozone_column_du as ozone_column_du,
-    ozone_cross_section as ozone_cross_section,
-    with_ozone_column as with_ozone_column,
-)
-from ._phase import (
-    cornette_shanks_phase as cornette_shanks_phase,
-    henyey_greenstein_phase as henyey_greenstein_phase,
-    rayleigh_phase as rayleigh_phase,
-)
-from ._plan import (
-    Option as Option,
-    Plan as Plan,
-    candidate_config as candidate_config,
-    describe_plan as describe_plan,
-    plan as plan,
-    planner_candidates as planner_candidates,
-    predicted_error as predicted_error,
-    predicted_time as predicted_time,
-)
-from ._scene import Scene as Scene, choose_config as choose_config, explain_choice as explain_choice
-from ._gather import ScatteringMaps as ScatteringMaps
-from ._solar import solar_position as solar_position
-from ._sky import (
-    SkyMap as SkyMap,
-    SkyTables as SkyTables,
-    radiance as radiance,
-    radiance_from_tables as radiance_from_tables,
-    sample_sky_map as sample_sky_map,
-    scattering_maps as scattering_maps,
-    sky_map as sky_map,
-    sky_map_from_tables as sky_map_from_tables,
-    sky_tables as sky_tables,
-    sun_transmittance as sun_transmittance,
-)
-from ._image import (
-    SkyImage as SkyImage,
-    equirectangular_directions as equirectangular_directions,
-    fisheye_directions as fisheye_directions,
-    render_image as render_image,
-    sun_disk_radiance as sun_disk_radiance,
-)
-from ._io import (
-    preview_from_spectrum as preview_from_spectrum,
-    read_exr as read_exr,
-    read_png as read_png,
-    tonemap as tonemap,
-    write_exr as write_exr,
-    write_png as write_png,
-)
-from ._transmittance import TransmittanceTable as TransmittanceTable, transmittance_table as transmittance_table
+import importlib
+from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING
+
+# The public names and the module that defines each. They are imported on first use (PEP 562), so
+# that `import skyjax` and the command line's `--help` start without loading JAX.
+_PUBLIC = {
+    "enable_compilation_cache": "_cache",
+    "aerial_perspective": "_aerial",
+    "AerialPerspective": "_aerial",
+    "haze_image": "_aerial",
+    "Atmosphere": "_atmosphere",
+    "render_batch": "_batch",
+    "sky_map_batch": "_batch",
+    "stack_atmospheres": "_batch",
+    "PinholeCamera": "_camera",
+    "linear_srgb_from_spectrum": "_colour",
+    "linear_srgb_from_xyz": "_colour",
+    "luminance": "_colour",
+    "solar_irradiance": "_colour",
+    "spectrum_to_linear_srgb_matrix": "_colour",
+    "spectrum_to_xyz_matrix": "_colour",
+    "xyz_from_spectrum": "_colour",
+    "EFFECTS": "_config",
+    "PRESETS": "_config",
+    "SkyConfig": "_config",
+    "camera_directions": "_fit",
+    "fit": "_fit",
+    "FIT_PARAMETERS": "_fit",
+    "FitError": "_fit",
+    "FitResult": "_fit",
+    "FitWarning": "_fit",
+    "ScatteringMaps": "_gather",
+    "azimuth_elevation": "_geometry",
+    "direction": "_geometry",
+    "sun_direction": "_geometry",
+    "equirectangular_directions": "_image",
+    "fisheye_directions": "_image",
+    "render_image": "_image",
+    "SkyImage": "_image",
+    "sun_disk_radiance": "_image",
+    "preview_from_spectrum": "_io",
+    "read_exr": "_io",
+    "read_png": "_io",
+    "tonemap": "_io",
+    "write_exr": "_io",
+    "write_png": "_io",
+    "ExactOrders": "_methods",
+    "IsotropicMultiple": "_methods",
+    "ScatteringMethod": "_methods",
+    "SingleScattering": "_methods",
+    "DOBSON_UNIT_PER_M2": "_ozone",
+    "ozone_column_du": "_ozone",
+    "ozone_cross_section": "_ozone",
+    "STANDARD_OZONE_COLUMN_DU": "_ozone",
+    "with_ozone_column": "_ozone",
+    "cornette_shanks_phase": "_phase",
+    "henyey_greenstein_phase": "_phase",
+    "rayleigh_phase": "_phase",
+    "candidate_config": "_plan",
+    "describe_plan": "_plan",
+    "Option": "_plan",
+    "Plan": "_plan",
+    "plan": "_plan",
+    "planner_candidates": "_plan",
+    "predicted_error": "_plan",
+    "predicted_time": "_plan",
+    "choose_config": "_scene",
+    "explain_choice": "_scene",
+    "Scene": "_scene",
+    "radiance": "_sky",
+    "radiance_from_tables": "_sky",
+    "sample_sky_map": "_sky",
+    "scattering_maps": "_sky",
+    "sky_map": "_sky",
+    "sky_map_from_tables": "_sky",
+    "sky_tables": "_sky",
+    "SkyMap": "_sky",
+    "SkyTables": "_sky",
+    "sun_transmittance": "_sky",
+    "solar_position": "_solar",
+    "transmittance_table": "_transmittance",
+    "TransmittanceTable": "_transmittance",
+}
+__all__ = sorted(_PUBLIC)
+
+
+
+def __getattr__(name: str):
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module 'skyjax' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"skyjax.{module}"), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))
+
+
+if TYPE_CHECKING:  # what static tools see: the eager imports
+    from ._cache import enable_compilation_cache as enable_compilation_cache
+    from ._aerial import (
+        aerial_perspective as aerial_perspective,
+        AerialPerspective as AerialPerspective,
+        haze_image as haze_image,
+    )
+    from ._atmosphere import (
+        Atmosphere as Atmosphere,
+    )
+    from ._batch import (
+        render_batch as render_batch,
+        sky_map_batch as sky_map_batch,
+        stack_atmospheres as stack_atmospheres,
+    )
+    from ._camera import (
+        PinholeCamera as PinholeCamera,
+    )
+    from ._colour import (
+        linear_srgb_from_spectrum as linear_srgb_from_spectrum,
+        linear_srgb_from_xyz as linear_srgb_from_xyz,
+        luminance as luminance,
+        solar_irradiance as solar_irradiance,
+        spectrum_to_linear_srgb_matrix as spectrum_to_linear_srgb_matrix,
+        spectrum_to_xyz_matrix as spectrum_to_xyz_matrix,
+        xyz_from_spectrum as xyz_from_spectrum,
+    )
+    from ._config import (
+        EFFECTS as EFFECTS,
+        PRESETS as PRESETS,
+        SkyConfig as SkyConfig,
+    )
+    from ._fit import (
+        camera_directions as camera_directions,
+        fit as fit,
+        FIT_PARAMETERS as FIT_PARAMETERS,
+        FitError as FitError,
+        FitResult as FitResult,
+        FitWarning as FitWarning,
+    )
+    from ._gather import (
+        ScatteringMaps as ScatteringMaps,
+    )
+    from ._geometry import (
+        azimuth_elevation as azimuth_elevation,
+        direction as direction,
+        sun_direction as sun_direction,
+    )
+    from ._image import (
+        equirectangular_directions as equirectangular_directions,
+        fisheye_directions as fisheye_directions,
+        render_image as render_image,
+        SkyImage as SkyImage,
+        sun_disk_radiance as sun_disk_radiance,
+    )
+    from ._io import (
+        preview_from_spectrum as preview_from_spectrum,
+        read_exr as read_exr,
+        read_png as read_png,
+        tonemap as tonemap,
+        write_exr as write_exr,
+        write_png as write_png,
+    )
+    from ._methods import (
+        ExactOrders as ExactOrders,
+        IsotropicMultiple as IsotropicMultiple,
+        ScatteringMethod as ScatteringMethod,
+        SingleScattering as SingleScattering,
+    )
+    from ._ozone import (
+        DOBSON_UNIT_PER_M2 as DOBSON_UNIT_PER_M2,
+        ozone_column_du as ozone_column_du,
+        ozone_cross_section as ozone_cross_section,
+        STANDARD_OZONE_COLUMN_DU as STANDARD_OZONE_COLUMN_DU,
+        with_ozone_column as with_ozone_column,
+    )
+    from ._phase import (
+        cornette_shanks_phase as cornette_shanks_phase,
+        henyey_greenstein_phase as henyey_greenstein_phase,
+        rayleigh_phase as rayleigh_phase,
+    )
+    from ._plan import (
+        candidate_config as candidate_config,
+        describe_plan as describe_plan,
+        Option as Option,
+        Plan as Plan,
+        plan as plan,
+        planner_candidates as planner_candidates,
+        predicted_error as predicted_error,
+        predicted_time as predicted_time,
+    )
+    from ._scene import (
+        choose_config as choose_config,
+        explain_choice as explain_choice,
+        Scene as Scene,
+    )
+    from ._sky import (
+        radiance as radiance,
+        radiance_from_tables as radiance_from_tables,
+        sample_sky_map as sample_sky_map,
+        scattering_maps as scattering_maps,
+        sky_map as sky_map,
+        sky_map_from_tables as sky_map_from_tables,
+        sky_tables as sky_tables,
+        SkyMap as SkyMap,
+        SkyTables as SkyTables,
+        sun_transmittance as sun_transmittance,
+    )
+    from ._solar import (
+        solar_position as solar_position,
+    )
+    from ._transmittance import (
+        transmittance_table as transmittance_table,
+        TransmittanceTable as TransmittanceTable,
+    )
 
 try:
     __version__ = version("skyjax")

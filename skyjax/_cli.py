@@ -9,13 +9,13 @@ import os
 import sys
 import time
 
-import jax.numpy as jnp
 import numpy as np
 
+# The package's names load on first use (skyjax/__init__.py), so that --help and argument errors
+# come before JAX is imported.
 import skyjax
 
-from ._fit import FIT_PARAMETERS, camera_directions
-from ._io import atomic_path
+from ._files import atomic_path
 
 RENDER_HELP = """Render a clear sky and write it as OpenEXR (linear, absolute units) and PNG.
 
@@ -331,7 +331,7 @@ def _batch(args) -> int:
     _progress(finished, len(skies), start)
     for offset in range(0, len(todo), chunk):
         part = todo[offset:offset + chunk]
-        suns = jnp.stack([skyjax.sun_direction(s["sun_azimuth_deg"], s["sun_elevation_deg"]) for s in part])
+        suns = np.stack([skyjax.sun_direction(s["sun_azimuth_deg"], s["sun_elevation_deg"]) for s in part])
         images = skyjax.render_batch(atmosphere, suns, config, projection=args.projection, width=args.width,
                                      height=args.height, altitude_m=args.altitude, method=args.method,
                                      sun_disk=not args.no_sun_disk, units="absolute", batch_size=args.batch_size)
@@ -404,9 +404,9 @@ def _camera(text):
 def _fit_names(text):
 
     names = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in names if n not in FIT_PARAMETERS]
+    unknown = [n for n in names if n not in skyjax.FIT_PARAMETERS]
     if not names or unknown:
-        raise argparse.ArgumentTypeError(f"--fit must be a comma list of {', '.join(FIT_PARAMETERS)}; got {text!r}")
+        raise argparse.ArgumentTypeError(f"--fit must be a comma list of {', '.join(skyjax.FIT_PARAMETERS)}; got {text!r}")
     return tuple(names)
 
 
@@ -523,7 +523,7 @@ def _fit(args) -> int:
             camera = skyjax.PinholeCamera(fov_deg=fov, yaw_deg=yaw, pitch_deg=pitch, roll_deg=roll, width=cols, height=rows)
         else:
             camera = args.camera
-        views, camera_mask = camera_directions(camera, rows, cols)
+        views, camera_mask = skyjax.camera_directions(camera, rows, cols)
     except ValueError as error:
         print(f"skyjax fit: error: {error}", file=sys.stderr)
         return 2
@@ -579,6 +579,8 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    # Compiled programs persist across runs (docs/cli.md; SKYJAX_CACHE_DIR="" turns it off).
+    skyjax.enable_compilation_cache()
     if args.command == "render":
         return _render(args)
     if args.command == "batch":

@@ -1,8 +1,14 @@
 """Shared fixtures. A non-Earth planet is used wherever a test does not compare with Earth data,
 so that no Earth constant can hide in the code."""
 
+import os
+
 import jax
 import pytest
+
+# The command line turns on JAX's persistent compilation cache in the user's cache folder; the
+# tests call it in-process and must neither write there nor load programs from there.
+os.environ["SKYJAX_CACHE_DIR"] = ""
 
 import skyjax
 

@@ -11,6 +11,20 @@ import skyjax
 from conftest import alien_atmosphere
 
 
+EPS_RAD = 1e-4
+# Views on and next to the horizon, the zenith and the nadir, and off-axis (hard cases).
+HARD_VIEWS = skyjax.direction(
+    jnp.array([0.0, 90.0, 180.0, 0.0, 90.0, 180.0, 45.0, 45.0]) * np.pi / 180,
+    jnp.array([0.0, EPS_RAD, -EPS_RAD, np.pi / 2, -np.pi / 2, 0.0, 0.3, -0.3]),
+)
+
+
+def finite_nonnegative(x):
+    """Whether every value of ``x`` is finite and >= 0."""
+    x = np.asarray(x)
+    return bool(np.all(np.isfinite(x)) and np.all(x >= 0))
+
+
 def views_from_zenith_azimuth(view_zenith_deg, azimuth_deg):
     """ENU unit vectors ``[..., 3]`` from view zenith and azimuth angles [deg] (broadcast)."""
     zen, az = np.broadcast_arrays(np.deg2rad(view_zenith_deg), np.deg2rad(azimuth_deg))

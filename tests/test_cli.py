@@ -1,6 +1,9 @@
 """The command line: defaults that work, and bad input refused with a clear message."""
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -122,3 +125,33 @@ def test_fit_missing_image_and_mismatched_mask(tmp_path, capsys):
                  "--mask", str(tmp_path / "mask.png"), "-o", str(tmp_path / "f.json")]) == 2
     assert "--mask is 4 x 4" in capsys.readouterr().err
     assert not (tmp_path / "f.json").exists()
+
+
+def test_help_starts_without_jax():
+    # `skyjax --help` and argument errors come before JAX is imported (it takes seconds to load).
+    code = ("import sys, skyjax._cli\n"
+            "try:\n    skyjax._cli.main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print('jax' in sys.modules)")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "usage: skyjax" in run.stdout and run.stdout.strip().endswith("False"), run.stdout
+
+
+def test_compilation_cache_stores_programs_for_the_next_process(tmp_path):
+    # A program compiled in one process is written to the cache folder, and a second process with
+    # the same program reads it instead of compiling (JAX logs the cache hit).
+    code = ("import skyjax, jax, jax.numpy as jnp\n"
+            "events = []\n"
+            "jax.monitoring.register_event_listener(lambda name, **kw: events.append(name))\n"
+            "print(skyjax.enable_compilation_cache(min_compile_time_s=0.0))\n"
+            "print(float(jax.jit(lambda x: jnp.sin(x) * 3.0)(jnp.float32(2.0))))\n"
+            "print('/jax/compilation_cache/cache_hits' in events)\n")
+    env = dict(os.environ, SKYJAX_CACHE_DIR=str(tmp_path / "cache"), JAX_PLATFORMS="cpu")
+    first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert first.stdout.splitlines()[0] == str(tmp_path / "cache")
+    assert any((tmp_path / "cache").iterdir())
+    assert first.stdout.splitlines()[2] == "False"  # compiled, not loaded
+    second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert second.stdout.splitlines()[1:] == [first.stdout.splitlines()[1], "True"]  # same value, loaded
+    off = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(env, SKYJAX_CACHE_DIR=""))
+    assert off.stdout.splitlines()[0] == "None" and off.stdout.splitlines()[2] == "False"

@@ -1,5 +1,6 @@
 """Directions, shells and the sample points of view rays, against independent geometry."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -104,3 +105,31 @@ def test_viewer_in_space_sees_nothing_or_the_limb(x64):
     top = float(atm.top_radius_m)
     t_entry = -r0 * mu[4] - np.sqrt(r0**2 * (mu[4] ** 2 - 1) + top**2)
     assert t[4, 0] == pytest.approx(t_entry, rel=1e-9)
+
+
+def test_sun_elevation_outside_its_range_is_refused():
+    # An elevation past the zenith would silently turn the sun to the opposite azimuth.
+    with pytest.raises(ValueError, match=r"elevation_deg must be in \[-90, 90\]"):
+        skyjax.sun_direction(180.0, 95.0)
+    with pytest.raises(ValueError, match="elevation_deg"):
+        skyjax.sun_direction(180.0, float("nan"))
+    np.testing.assert_allclose(np.asarray(skyjax.sun_direction(0.0, 90.0)), [0.0, 0.0, 1.0], atol=1e-7)
+
+
+def test_empty_and_non_unit_inputs_are_refused_by_name(alien):
+    sun = skyjax.sun_direction(0.0, 30.0)
+    with pytest.raises(ValueError, match="view_directions must hold at least one direction"):
+        skyjax.radiance(alien, sun, np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="sun_direction must be a finite unit ENU vector"):
+        skyjax.radiance(alien, np.array([0.0, 0.0, 2.0]), np.array([0.0, 0.0, 1.0]))
+
+
+def test_traced_non_unit_sun_is_refused_inside_jit(alien):
+    # The same rule holds on traced values: a jitted caller's non-unit sun vector is an error, not
+    # a finite wrong radiance.
+    config = skyjax.SkyConfig(shell_count=4, transmittance_shape=(8, 8))
+    render = jax.jit(lambda s: skyjax.radiance(alien, s, jnp.array([0.0, 0.0, 1.0]), config))
+    sun = skyjax.sun_direction(0.0, 30.0)
+    assert np.all(np.isfinite(np.asarray(render(sun))))
+    with pytest.raises(Exception, match="sun_direction must be a finite unit ENU vector"):
+        jax.block_until_ready(render(2.0 * sun))

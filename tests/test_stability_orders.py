@@ -1,0 +1,103 @@
+"""Hard cases of the multiple-scattering methods: twilight, space, float32 against float64, the sun
+at the zenith (the single-scattering hard cases are in test_stability.py)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import skyjax
+
+from helpers import HARD_VIEWS as VIEWS, finite_nonnegative as _finite_nonnegative, views_from_zenith_azimuth, with_method
+
+SMALL = skyjax.SkyConfig(shell_count=12)
+
+SECOND = skyjax.SkyConfig(shell_count=8, scattering=skyjax.ExactOrders(orders=2, n_omega=8, table_shape=(6, 8, 6, 4), shells=6))
+ISOTROPIC = SMALL.replace(scattering=skyjax.IsotropicMultiple(table_shape=(6, 8), directions=8, shells=6))
+
+
+FOURTH = with_method(SECOND, orders=4)
+
+
+# Four orders (72 s, mostly compiling their gradient) are marked slow.
+@pytest.mark.parametrize("config", [SECOND, ISOTROPIC, pytest.param(FOURTH, marks=pytest.mark.slow)])
+def test_higher_orders_at_twilight_and_from_space(config):
+    atm = skyjax.Atmosphere.earth()
+
+    def total(a, el, altitude):
+        return jnp.sum(skyjax.radiance(a, skyjax.sun_direction(30.0, el), VIEWS, config, altitude_m=altitude))
+
+    grad = jax.jit(jax.grad(total))
+    # Four orders cost the most to differentiate: the horizon and the deepest twilight only.
+    for el in ([0.0, -18.0] if config is FOURTH else [0.0, -6.0, -18.0]):
+        for altitude in [10.0, 1_000_000.0]:
+            L = skyjax.radiance(atm, skyjax.sun_direction(30.0, el), VIEWS, config, altitude_m=altitude)
+            assert _finite_nonnegative(L), (el, altitude)
+            g = grad(atm, el, altitude)
+            assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g)), (el, altitude)
+
+
+# Four orders read the same tables and gathering as the second order (test_orders checks their
+# float64 physics); in float32 vs float64 the second order and the isotropic table are checked.
+# The second order (12 s) is slow: the isotropic table keeps the check in the default run, and the
+# exact orders run in float32 there (finite, non-negative) in test_higher_orders_at_twilight_and_from_space
+# and test_exact_orders_with_the_sun_near_the_zenith_are_finite.
+@pytest.mark.parametrize("config", [pytest.param(SECOND, marks=pytest.mark.slow), ISOTROPIC], ids=["second order", "isotropic"])
+def test_higher_orders_float32_agrees_with_float64(config):
+    # Same tolerance as single scattering (1e-4 relative): the tables add interpolation, not
+    # cancellation.
+    views = views_from_zenith_azimuth(np.array([0.0, 45.0, 85.0, 120.0])[:, None], np.array([0.0, 90.0, 180.0])[None, :])
+    out = {}
+    for x64 in (False, True):
+        with jax.enable_x64(x64):
+            atm = skyjax.Atmosphere.earth()
+            out[x64] = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 20.0), views, config), dtype=np.float64)
+    rel = np.abs(out[False] / out[True] - 1)
+    assert rel.max() < 1e-4, rel.max()
+
+
+def test_float32_agrees_with_float64_over_the_hard_grid():
+    # Sun from 90 to -18 degrees, viewers from the ground to 1000 km, views at the horizon and
+    # +-1e-4 rad around it: measured 1.6e-4 relative at most (median 2e-7) wherever the radiance
+    # is above 1e-7 of the grid's maximum; below that, absolute agreement to 1e-7 of the maximum.
+    out = {}
+    for x64 in (False, True):
+        with jax.enable_x64(x64):
+            atm = skyjax.Atmosphere.earth()
+            out[x64] = np.array([
+                np.asarray(skyjax.radiance(atm, skyjax.sun_direction(30.0, el), VIEWS, SMALL, altitude_m=alt), dtype=np.float64)
+                for el in (90.0, 0.0, -0.25, -6.0, -12.0, -18.0)
+                for alt in (0.0, 10.0, 8_000.0, 60_000.0, 100_000.0, 1_000_000.0)
+            ])
+    lo, hi = out[False], out[True]
+    big = hi > 1e-7 * hi.max()
+    assert np.max(np.abs(lo[big] / hi[big] - 1)) < 1e-3
+    assert np.max(np.abs(lo - hi)[~big]) < 1e-7 * hi.max()
+
+
+def test_from_space_the_limb_is_bright_and_empty_space_dark():
+    atm = skyjax.Atmosphere.earth()
+    R, h0 = 6.36e6, 1.0e6
+    r0 = R + h0
+    mu_limb = -np.sqrt(1.0 - ((R + 20_000.0) / r0) ** 2)  # grazing 20 km above the ground
+    views = jnp.array([[0.0, np.sqrt(1 - mu_limb**2), mu_limb], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 20.0), views, SMALL, altitude_m=h0))
+    limb, nadir, space = L
+    assert np.all(space == 0.0)
+    assert np.all(limb > 3 * nadir) and np.all(nadir > 0)
+
+
+def test_exact_orders_with_the_sun_near_the_zenith_are_finite():
+    # A sun within a fraction of a degree of the zenith leaves sin(sun zenith) ~ 1e-4 in float32:
+    # the local frame of the gathered directions must stay a unit vector there (it did not, and
+    # the aerosol's phase function of a cosine > 1 was NaN).
+    views = skyjax.SkyConfig(map_shape=(16, 32))
+    from skyjax._sky import map_directions
+
+    dirs = map_directions(views, jnp.float32)[2]
+    config = with_method(SECOND, orders=3, n_omega=6).replace(shell_count=12)
+    for aerosol in (0.0,):  # the aerosol's phase is computed (and was NaN) even without aerosol
+        atm = skyjax.Atmosphere.earth(aerosol_density=aerosol, ground_albedo=0.3)
+        for elevation in (89.99,):
+            L = skyjax.radiance(atm, skyjax.sun_direction(180.0, elevation), dirs, config)
+            assert _finite_nonnegative(L), (aerosol, elevation)
