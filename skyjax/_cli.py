@@ -98,6 +98,55 @@ def _map_size(text):
     return rows, cols
 
 
+# The names of SkyConfig.preset (skyjax._config.PRESETS; tests/test_cli.py checks they agree), here
+# so that --help needs no JAX.
+PRESET_NAMES = ("draft", "fast", "high", "reference")
+
+
+class CommandLineError(Exception):
+    """A bad argument found after parsing: printed as one line, exit code 2."""
+
+
+def _add_config_options(p, shells):
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--preset", choices=PRESET_NAMES, default=None,
+                       help="a quality preset of skyjax.SkyConfig.preset (docs/accuracy.md#quality-presets) instead of "
+                            "the default configuration")
+    group.add_argument("--config", metavar="FILE", default=None,
+                       help="a configuration as JSON: what 'skyjax plan --write FILE' or SkyConfig.to_dict() writes")
+    p.add_argument("--shells", type=_range_type("--shells", 2, 10000, int), default=None,
+                   help=f"number of sampling shells, in [2, 10000] (default: {shells}, or the preset's or file's)")
+    p.add_argument("--multiple-scattering", choices=("isotropic", "none"), default=None,
+                   help="'isotropic': all orders >= 2 from an isotropic multiple-scattering table, with ground "
+                        "reflection; 'none': single scattering over a black ground (default: isotropic, or the "
+                        "preset's or file's method)")
+
+
+def _base_config(args, shells):
+    """The configuration of --config, --preset or the command line's default, with --shells and
+    --multiple-scattering applied when given."""
+    if args.config is not None:
+        try:
+            with open(args.config) as f:
+                fields = json.load(f)
+            if isinstance(fields, dict) and isinstance(fields.get("config"), dict):
+                fields = fields["config"]  # a plan, or a file header
+            if not isinstance(fields, dict):
+                raise ValueError("the file holds no configuration object")
+            config = skyjax.SkyConfig.from_dict(fields)
+        except (OSError, ValueError, TypeError) as e:
+            raise CommandLineError(f"--config {args.config}: {e}") from None
+    elif args.preset is not None:
+        config = skyjax.SkyConfig.preset(args.preset)
+    else:
+        config = skyjax.SkyConfig(shell_count=shells, scattering=skyjax.IsotropicMultiple())
+    if args.shells is not None:
+        config = config.replace(shell_count=args.shells)
+    if args.multiple_scattering is not None:
+        config = config.replace(scattering=_method(args.multiple_scattering))
+    return config
+
+
 def _add_sky_options(p, method_default):
     p.add_argument("--altitude", type=_range_type("--altitude", 0.0, 1.0e8), default=10.0,
                    help="viewer altitude above the ground [m], in [0, 1e8]")
@@ -111,11 +160,7 @@ def _add_sky_options(p, method_default):
                    help="image height [pixels] (fisheye images are height x height), in [1, 8192]")
     p.add_argument("--wavelengths", type=_wavelengths, default="rgb",
                    help="'rgb' (680, 550, 440 nm), 'spectral:N' (N samples in 380-780 nm) or a comma list [nm]")
-    p.add_argument("--shells", type=_range_type("--shells", 2, 10000, int), default=40,
-                   help="number of sampling shells, in [2, 10000]")
-    p.add_argument("--multiple-scattering", choices=("isotropic", "none"), default="isotropic",
-                   help="'isotropic': all orders >= 2 from an isotropic multiple-scattering table, with ground "
-                        "reflection; 'none': single scattering over a black ground")
+    _add_config_options(p, shells=40)
     p.add_argument("--ground-albedo", type=_range_type("--ground-albedo", 0.0, 1.0), default=0.1,
                    help="Lambertian ground albedo (with --multiple-scattering isotropic), in [0, 1]")
     p.add_argument("--method", choices=("pixel", "map"), default=method_default,
@@ -182,7 +227,7 @@ def _pair(name, low, high):
 def _add_plan_parser(sub):
     p = sub.add_parser("plan", help="the cheapest configuration that meets an accuracy target", description=PLAN_HELP,
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--target", type=_range_type("--target", 0.0, 1.0, low_open=True), default=0.01,
+    p.add_argument("--target", type=_range_type("--target", 0.0, 1.0, low_open=True), default=0.1,
                    help="relative radiance error to meet, in (0, 1]")
     p.add_argument("--metric", choices=("median", "p95", "max"), default="p95",
                    help="statistic of the error over the sky that must meet --target")
@@ -198,6 +243,9 @@ def _add_plan_parser(sub):
                    help="largest ground albedo")
     p.add_argument("--calls", type=_range_type("--calls", 1, 10**12, int), default=None,
                    help="rank by compile + CALLS x steady time (default: steady time only)")
+    p.add_argument("--write", metavar="FILE", default=None,
+                   help="also write the chosen configuration as JSON, for 'skyjax render --config FILE' and "
+                        "SkyConfig.from_dict")
 
 
 def _plan(args) -> int:
@@ -212,14 +260,17 @@ def _plan(args) -> int:
         return 1
     print(skyjax.describe_plan(p))
     print(f"config: {p.config.spelling()}" + ("  # float64: enable jax_enable_x64" if p.dtype == "float64" else ""))
+    if args.write is not None:
+        _write_json_atomic(args.write, {"config": p.config.to_dict(), "dtype": p.dtype, "target": args.target,
+                                        "metric": args.metric, "candidate": p.name,
+                                        "predicted_error": p.predicted_error})
+        print(f"wrote {args.write}")
     return 0
 
 
 def _sky_config(args, projection_low_deg) -> "skyjax.SkyConfig":
 
-    return skyjax.SkyConfig(shell_count=args.shells, map_shape=args.map_size,
-                            elevation_range_deg=(projection_low_deg, 90.0),
-                            scattering=_method(args.multiple_scattering))
+    return _base_config(args, 40).replace(map_shape=args.map_size, elevation_range_deg=(projection_low_deg, 90.0))
 
 
 def _method(multiple_scattering: str):
@@ -442,10 +493,7 @@ def _add_fit_parser(sub):
                    help="start (or fixed) ground albedo, in [0.001, 0.999]")
     p.add_argument("--wavelengths", type=_wavelengths, default="rgb",
                    help="model wavelengths: 'rgb' (680, 550, 440 nm), 'spectral:N' or a comma list [nm]")
-    p.add_argument("--shells", type=_range_type("--shells", 2, 10000, int), default=24,
-                   help="number of sampling shells, in [2, 10000]")
-    p.add_argument("--multiple-scattering", choices=("isotropic", "none"), default="isotropic",
-                   help="'isotropic': all orders >= 2 (real skies need them); 'none': single scattering")
+    _add_config_options(p, shells=24)
     p.add_argument("--exposure", choices=("per_channel", "common", "none"), default="per_channel",
                    help="unknown scale: per channel (exposure and white balance), common, or none (absolute data)")
     p.add_argument("--residual", choices=("log", "linear"), default="log",
@@ -539,7 +587,7 @@ def _fit(args) -> int:
     atmosphere = skyjax.Atmosphere.earth(wavelengths, aerosol_density=args.aerosol_density,
                                          mie_scale_height_m=args.mie_scale_height, mie_g=args.mie_g,
                                          ground_albedo=args.ground_albedo)
-    config = skyjax.SkyConfig(shell_count=args.shells, scattering=_method(args.multiple_scattering))
+    config = _base_config(args, 24)
     print(f"skyjax fit: {cols} x {rows} pixels ({int(valid.sum())} valid), fitting {', '.join(args.fit)} ...",
           file=sys.stderr, flush=True)
     try:
@@ -581,15 +629,12 @@ def main(argv=None) -> int:
         return 2
     # Compiled programs persist across runs (docs/cli.md; SKYJAX_CACHE_DIR="" turns it off).
     skyjax.enable_compilation_cache()
-    if args.command == "render":
-        return _render(args)
-    if args.command == "batch":
-        return _batch(args)
-    if args.command == "fit":
-        return _fit(args)
-    if args.command == "plan":
-        return _plan(args)
-    return 2
+    commands = {"render": _render, "batch": _batch, "fit": _fit, "plan": _plan}
+    try:
+        return commands[args.command](args)
+    except CommandLineError as e:
+        print(f"skyjax {args.command}: error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import skyjax
-from skyjax._cli import main
+from skyjax._cli import PRESET_NAMES, main
 
 
 # 28 s (the default 256 x 512 map, 40 shells): slow. The render path, EXR and PNG output are kept in
@@ -155,3 +155,37 @@ def test_compilation_cache_stores_programs_for_the_next_process(tmp_path):
     off = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env=dict(env, SKYJAX_CACHE_DIR=""))
     assert off.stdout.splitlines()[0] == "None" and off.stdout.splitlines()[2] == "False"
+
+
+def test_plan_with_its_defaults_writes_a_config_that_render_reads(tmp_path, capsys):
+    # The default target (95th percentile within 10 % over the sky, sun 0-90 deg) has a plan, and
+    # what --write writes is one flag away from a render.
+    assert main(["plan", "--write", str(tmp_path / "plan.json")]) == 0
+    written = json.loads((tmp_path / "plan.json").read_text())
+    assert written["predicted_error"] <= 0.1 and written["metric"] == "p95"
+    assert skyjax.SkyConfig.from_dict(written["config"]) == skyjax.candidate_config(written["candidate"])
+    assert main(["plan", "--target", "0.5", "--write", str(tmp_path / "cheap.json")]) == 0
+    cheap = skyjax.SkyConfig.from_dict(json.loads((tmp_path / "cheap.json").read_text())["config"])
+    out = tmp_path / "c.exr"
+    assert main(["render", "--config", str(tmp_path / "cheap.json"), "--width", "8", "--height", "4", "-o", str(out)]) == 0
+    header = skyjax.read_exr(out)[1]
+    assert skyjax.SkyConfig.from_dict(header["config"]) == cheap.replace(map_shape=(64, 128), elevation_range_deg=(-90.0, 90.0))
+
+
+def test_presets_and_bad_config_files(tmp_path, capsys):
+    assert PRESET_NAMES == tuple(skyjax.PRESETS)
+    out = tmp_path / "d.exr"
+    assert main(["render", "--preset", "draft", "--shells", "6", "--width", "8", "--height", "4", "-o", str(out)]) == 0
+    config = skyjax.SkyConfig.from_dict(skyjax.read_exr(out)[1]["config"])
+    assert config.shell_count == 6 and config.scattering == skyjax.SingleScattering()
+    capsys.readouterr()
+    bad = tmp_path / "bad.json"
+    for text, words in [('{"config": {"orders": 0}}', "ExactOrders.orders must be an integer >= 2"),
+                        ("[1, 2]", "no configuration"), ("{not json", "Expecting property name")]:
+        bad.write_text(text)
+        assert main(["render", "--config", str(bad), "-o", str(tmp_path / "x.exr")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1].startswith("skyjax render: error: --config") and words in err[-1], err
+        assert not (tmp_path / "x.exr").exists()
+    assert main(["render", "--config", str(tmp_path / "missing.json")]) == 2
+    assert "No such file" in capsys.readouterr().err

@@ -93,6 +93,9 @@ def test_third_order_grows_as_the_cube_of_the_coefficients(x64):
     np.testing.assert_allclose(thin_limit_growth(SMALL, with_method(SMALL, orders=2)), 8.0, rtol=0.02)
 
 
+# 17 s: slow. The ground's reflection is checked in the default run against the Monte Carlo with
+# albedo 0.3 (test_all_orders_match_spherical_monte_carlo) and by energy over a white ground.
+@pytest.mark.slow
 def test_ground_reflection_brightens_the_sky_in_proportion_to_the_albedo(x64):
     # Up to order 3 a view of the sky meets at most one ground reflection (the ground cannot see
     # itself: two reflections need a scattering between them and a last one toward the viewer), so

@@ -60,6 +60,9 @@ def test_plane_parallel_closed_form_with_attenuation(x64, sun_zenith, view_zenit
     np.testing.assert_allclose(L, expected, rtol=1.5e-3)
 
 
+# 12 s: slow. The default shells' accuracy is checked in the default run against DISORT
+# (test_single_scattering_matches_disort_plane_parallel) and the Monte Carlo.
+@pytest.mark.slow
 def test_sky_converges_as_shells_are_added(x64):
     # The error against a 400-shell sky falls steadily as shells double, over views from the
     # horizon to the zenith and a low sun.
