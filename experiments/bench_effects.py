@@ -27,6 +27,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _bench import environment, time_jitted, write_json  # noqa: E402
+from update_docs import effects_table  # noqa: E402
 
 import skyjax  # noqa: E402
 
@@ -74,29 +75,13 @@ def changes(full, pruned):
             "delta_e_median": float(np.median(delta_e)), "delta_e_max": float(delta_e.max())}
 
 
-def markdown_table(path=os.path.join(HERE, "results", "bench_effects.json")) -> str:
-    """The table of docs/effects.md from the results file."""
-    import json
-
-    with open(path) as f:
-        rows = json.load(f)["results"]
-    out = ["| scene | effect off | flops vs all | steady vs all | compile [s] (all) | median rel. change | "
-           "95th pct rel. change | median ΔE | max ΔE |", "|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        out.append(f"| {r['scene']} | {r['effect_off']} | {r['flops'] / r['flops_full']:.2f} | "
-                   f"{r['steady_median_s'] / r['steady_median_s_full']:.2f} | {r['compile_s']:.1f} ({r['compile_s_full']:.1f}) | "
-                   f"{r['relative_change_median']:.2g} | {r['relative_change_p95']:.2g} | {r['delta_e_median']:.2g} | "
-                   f"{r['delta_e_max']:.2g} |")
-    return "\n".join(out) + "\n"
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--table", action="store_true", help="print the docs/effects.md table from the results and exit")
     args = parser.parse_args()
     if args.table:
-        print(markdown_table())
+        print(effects_table())
         return
     results = []
     for name, elevation, altitude, make in SCENES:

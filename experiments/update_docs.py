@@ -98,7 +98,8 @@ def orders_table():
 
 
 def effects_table():
-    """The same table as ``experiments/bench_effects.py --table`` (without importing skyjax)."""
+    """The table of docs/effects.md from ``results/bench_effects.json`` (``bench_effects.py --table``
+    prints it too)."""
     rows = _load("bench_effects.json")["results"]
     out = ["| scene | effect off | flops vs all | steady vs all | compile [s] (all) | median rel. change | "
            "95th pct rel. change | median ΔE | max ΔE |", "|---|---|---|---|---|---|---|---|---|"]

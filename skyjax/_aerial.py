@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from ._atmosphere import Atmosphere
-from ._checks import checked_distances, checked_views
+from ._checks import check_integer, checked_distances, checked_views
 from ._config import SkyConfig
 from ._gather import single_scattering_segments
 from ._integrator import integrate_samples, sun_zenith_cosines
@@ -89,8 +89,7 @@ def _check_rays(config, view_directions, distances_m, dtype, samples):
     refusal = config.scattering.supports_aerial_perspective()
     if refusal is not None:
         raise NotImplementedError(refusal)
-    if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
-        raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
+    check_integer("samples", samples, 1)
     views = checked_views(view_directions, dtype)
     distances = checked_distances(distances_m, dtype)
     try:

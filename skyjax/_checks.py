@@ -30,6 +30,12 @@ class Rule(NamedTuple):
     requirement: str
 
 
+def check_integer(name: str, value, minimum: int = 1) -> None:
+    """Refuse anything but an integer ``>= minimum`` (structure: checked at construction)."""
+    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
 def is_concrete(*values) -> bool:
     """Whether every leaf of ``values`` is known (not a tracer)."""
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(values))

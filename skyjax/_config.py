@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 
+from ._checks import check_integer
 from ._methods import ExactOrders, IsotropicMultiple, ScatteringMethod, SingleScattering
 from ._rays import SHELL_PLACEMENTS, Shells
 
@@ -87,8 +88,7 @@ def _legacy_spelling(fields: dict) -> str:
 
 
 def _positive_int(name, value, minimum=1):
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        raise ValueError(f"SkyConfig.{name} must be an integer >= {minimum}, got {value!r}")
+    check_integer(f"SkyConfig.{name}", value, minimum)
 
 @dataclasses.dataclass(frozen=True)
 class SkyConfig:

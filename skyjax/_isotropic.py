@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from ._atmosphere import scattering_per_species
-from ._integrator import direct_ground_irradiance, trace_rays
+from ._integrator import direct_ground_irradiance, ground_reflection, trace_rays
 from ._quadrature import fibonacci_directions
 from ._rays import Shells
 from ._safe import safe_sqrt
@@ -60,8 +60,7 @@ def isotropic_multiple_scattering_table(atmosphere, table: TransmittanceTable, s
         beta = scattering_per_species(atmosphere, scatterers).T  # [L, n]
         inscattered = jnp.sum(rays.sun_segments * beta, axis=(-3, -1)) / (4.0 * jnp.pi)  # [n_mus, N, L]
         if ground:
-            inscattered = inscattered + (atmosphere.ground_albedo / jnp.pi * direct_ground_irradiance(rays)
-                                         * jnp.exp(-rays.tau_view[..., -1, :]))
+            inscattered = inscattered + ground_reflection(rays, direct_ground_irradiance(rays), atmosphere.ground_albedo)
         transfer = jnp.sum(rays.view_segments * beta, axis=(-3, -1))
         second = jnp.mean(inscattered, axis=-2)  # [n_mus, L]
         fraction = jnp.mean(transfer, axis=-2)

@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 
 from ._atmosphere import scattering_per_species
+from ._checks import check_integer
 from ._direction_table import lookup_direction_table, lookup_sun_table
 from ._inscatter import inscattering_source
 from ._integrator import direct_ground_irradiance, ground_reflection, source_segments
@@ -41,8 +42,7 @@ from ._rays import Shells, ray_zenith_cosines
 
 
 def _positive_int(owner: str, name: str, value, minimum: int = 1):
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        raise ValueError(f"{owner}.{name} must be an integer >= {minimum}, got {value!r}")
+    check_integer(f"{owner}.{name}", value, minimum)
 
 
 def _int_tuple(owner: str, name: str, value, length: int, minimum: int, meaning: str) -> tuple:
@@ -145,15 +145,12 @@ class IsotropicMultiple(ScatteringMethod):
         return isotropic_multiple_scattering_table(atmosphere, transmittance, self.table_shape, self.directions, shells,
                                                    config.species, config.has("ground"), config.has("shadow"))
 
-    def _psi(self, atmosphere, tables, rays):
-        return lookup_multiple_scattering(tables, atmosphere, rays.samples.altitude_m, rays.mu_s)  # [..., S, L]
-
     def view_segments(self, atmosphere, tables, rays, views, sun, altitude, config):
         return self.aerial_segments(atmosphere, tables, rays, config)
 
     def aerial_segments(self, atmosphere, tables, rays, config):
         # The isotropic source sigma_s psi, psi the mean of each segment's ends.
-        psi = self._psi(atmosphere, tables, rays)
+        psi = lookup_multiple_scattering(tables, atmosphere, rays.samples.altitude_m, rays.mu_s)  # [..., S, L]
         mean_psi = 0.5 * (psi[..., :-1, :] + psi[..., 1:, :])
         beta = scattering_per_species(atmosphere, config.scatterers).T
         return mean_psi * jnp.sum(rays.view_segments * beta, axis=-1)
@@ -161,9 +158,8 @@ class IsotropicMultiple(ScatteringMethod):
     def ground_radiance(self, atmosphere, tables, rays, config):
         # A Lambertian ground seen at the end of the ray: (albedo / pi) (E_sun + E_sky), with the
         # isotropic multiple-scattering radiance psi giving E_sky = pi psi at the ground.
-        psi = self._psi(atmosphere, tables, rays)
-        ground = direct_ground_irradiance(rays) / jnp.pi + jnp.where(rays.samples.hits_ground[..., None], psi[..., -1, :], 0.0)
-        return atmosphere.ground_albedo * ground * jnp.exp(-rays.tau_view[..., -1, :])
+        psi = lookup_multiple_scattering(tables, atmosphere, rays.samples.altitude_m[..., -1], rays.mu_s[..., -1])
+        return ground_reflection(rays, direct_ground_irradiance(rays) + jnp.pi * psi, atmosphere.ground_albedo)
 
 
 SECOND_ORDER_SPECIES = ("rayleigh_mie", "rayleigh")
@@ -280,9 +276,8 @@ class ExactOrders(ScatteringMethod):
 
     def ground_radiance(self, atmosphere, tables, rays, config):
         # The direct sun and orders 1..N-1 of the skylight, reflected once more.
-        direct = atmosphere.ground_albedo / jnp.pi * direct_ground_irradiance(rays) * jnp.exp(-rays.tau_view[..., -1, :])
-        diffuse = ground_reflection(rays, lookup_sun_table(tables.ground, rays.mu_s[..., -1]), atmosphere.ground_albedo)
-        return direct + diffuse
+        irradiance = direct_ground_irradiance(rays) + lookup_sun_table(tables.ground, rays.mu_s[..., -1])
+        return ground_reflection(rays, irradiance, atmosphere.ground_albedo)
 
     def supports_aerial_perspective(self):
         return (f"aerial_perspective computes single scattering (plus the isotropic multiple-scattering term); "

@@ -89,7 +89,7 @@ def single_scattering_table(atmosphere, table: TransmittanceTable, shape, shells
         scattered = jnp.sum(rays.sun_segments, axis=-3) * beta  # [n_mu, n_mus, n_nu, L, n]
         if not ground:
             return scattered
-        reflected = atmosphere.ground_albedo / jnp.pi * direct_ground_irradiance(rays) * jnp.exp(-rays.tau_view[..., -1, :])
+        reflected = ground_reflection(rays, direct_ground_irradiance(rays), atmosphere.ground_albedo)
         return jnp.concatenate([scattered, reflected[..., None]], axis=-1)
 
     return SingleScatteringTable(phaseless=jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0])),

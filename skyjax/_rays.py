@@ -21,6 +21,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ._checks import check_integer
 from ._atmosphere import SPECIES, exponential_log_density, ozone_density, scale_heights
 from ._safe import disk_fraction_above, loglinear_segment_integral, safe_divide, safe_sqrt
 
@@ -37,8 +38,7 @@ class Shells:
     placement: str = "quadratic"
 
     def __post_init__(self):
-        if not isinstance(self.count, int) or isinstance(self.count, bool) or self.count < 2:
-            raise ValueError(f"shell count must be an integer >= 2, got {self.count!r}")
+        check_integer("shell count", self.count, 2)
         if self.placement not in SHELL_PLACEMENTS:
             raise ValueError(f"shell placement must be one of {SHELL_PLACEMENTS}, got {self.placement!r}")
 
