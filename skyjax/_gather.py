@@ -56,12 +56,15 @@ class ScatteringMaps(eqx.Module):
     radiance: jax.Array
 
 
-def single_scattering_segments(atmosphere, rays: RayIntegrals, nu, scatterers):
-    """Phases ``[..., n]`` and the single-scattered light of each segment ``[..., S-1, L]``."""
+def single_scattering_segments(atmosphere, rays: RayIntegrals, nu, scatterers, method=None, method_tables=None):
+    """Phases ``[..., n]`` and the single-scattered light of each segment ``[..., S-1, L]`` (with
+    the ``method``'s correction of it, :meth:`~skyjax._methods.ScatteringMethod.single_correction`)."""
     phases = species_phases(atmosphere, nu, scatterers)  # [..., n]
     beta = scattering_per_species(atmosphere, scatterers).T  # [L, n]
     weights = beta * phases[..., None, :]  # [..., L, n]
-    return phases, jnp.sum(rays.sun_segments * weights[..., None, :, :], axis=-1)
+    single = jnp.sum(rays.sun_segments * weights[..., None, :, :], axis=-1)
+    correction = None if method is None else method.single_correction(method_tables, rays, weights)
+    return phases, single if correction is None else single + correction
 
 
 def gather(atmosphere, transmittance, method_tables, sun_direction, view_directions, viewer_altitude_m, config,
@@ -77,7 +80,7 @@ def gather(atmosphere, transmittance, method_tables, sun_direction, view_directi
     rays = trace_rays(atmosphere, transmittance, sun_direction, view_directions, viewer_altitude_m, config.shells,
                       config.species, config.has("shadow"), descending_shells)
     nu = jnp.clip(jnp.sum(view_directions * jnp.asarray(sun_direction), axis=-1), -1.0, 1.0)
-    phases, scattering = single_scattering_segments(atmosphere, rays, nu, config.scatterers)
+    phases, scattering = single_scattering_segments(atmosphere, rays, nu, config.scatterers, method, method_tables)
     if not single:
         scattering = jnp.zeros_like(scattering)
     higher = method.view_segments(atmosphere, method_tables, rays, view_directions, sun_direction, viewer_altitude_m,

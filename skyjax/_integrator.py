@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from ._atmosphere import extinction_per_species
 from ._rays import RaySamples, Shells, ray_samples, view_ray_columns
 from ._safe import loglinear_segment_integral
-from ._transmittance import TransmittanceTable, sun_illumination
+from ._transmittance import TransmittanceTable, lookup_column_to_top, sun_visible_fraction
 
 
 class RayIntegrals(eqx.Module):
@@ -40,7 +40,8 @@ class RayIntegrals(eqx.Module):
     Fields (``n`` scatterers, ``species`` of the computation): ``samples``; ``log_rho [..., S, n]``
     and ``density [..., S, species]``; ``column_view [..., S, species]`` (column of each species
     from the ray's start [m]) and ``tau_view [..., S, L]`` (optical depth from the start);
-    ``mu_s [..., S]`` (the sun's zenith cosine at each sample); ``tau_sun [..., S, L]`` and
+    ``mu_s [..., S]`` (the sun's zenith cosine at each sample); ``column_sun [..., S, species]``
+    (column of each species to the top toward the sun [m]), ``tau_sun [..., S, L]`` and
     ``visible [..., S]`` (illumination); ``sun_segments [..., S-1, L, n]``: per scatterer,
     ``integral rho T_sun V T_view dt`` over each segment [m]; ``view_segments [..., S-1, L, n]``:
     per scatterer, ``integral rho T_view dt`` [m].
@@ -52,6 +53,7 @@ class RayIntegrals(eqx.Module):
     column_view: jax.Array
     tau_view: jax.Array
     mu_s: jax.Array
+    column_sun: jax.Array
     tau_sun: jax.Array
     visible: jax.Array
     sun_segments: jax.Array
@@ -65,7 +67,9 @@ def integrate_samples(atmosphere, table: TransmittanceTable, samples: RaySamples
     log_rho, density, column_view = view_ray_columns(atmosphere, samples, species)
     dt = jnp.diff(samples.distance_m, axis=-1)[..., None, None]  # [..., S-1, 1, 1]
     tau_view = column_view @ extinction_per_species(atmosphere, species)  # [..., S, L]
-    tau_sun, visible = sun_illumination(atmosphere, table, samples.altitude_m, mu_s, shadow)
+    column_sun = lookup_column_to_top(table, atmosphere, samples.altitude_m, mu_s)  # [..., S, species]
+    tau_sun = column_sun @ extinction_per_species(atmosphere, table.species)
+    visible = sun_visible_fraction(atmosphere, samples.altitude_m, mu_s) if shadow else jnp.ones_like(mu_s)
 
     # Log-linear segments of exp(g_s), g_s = log rho_s - tau_sun - tau_view (and without tau_sun).
     g_view = log_rho[..., None, :] - tau_view[..., :, None]  # [..., S, L, n]
@@ -74,7 +78,7 @@ def integrate_samples(atmosphere, table: TransmittanceTable, samples: RaySamples
     sun_segments = loglinear_segment_integral(g_sun[..., :-1, :, :], g_sun[..., 1:, :, :], dt) * mean_visible
     view_segments = loglinear_segment_integral(g_view[..., :-1, :, :], g_view[..., 1:, :, :], dt)
     return RayIntegrals(samples=samples, log_rho=log_rho, density=density, column_view=column_view, tau_view=tau_view, mu_s=mu_s,
-                        tau_sun=tau_sun, visible=visible, sun_segments=sun_segments, view_segments=view_segments)
+                        column_sun=column_sun, tau_sun=tau_sun, visible=visible, sun_segments=sun_segments, view_segments=view_segments)
 
 
 def sun_zenith_cosines(atmosphere, samples: RaySamples, start_altitude_m, mu_s0, nu):

@@ -40,7 +40,7 @@ from ._inscatter import inscattering_source
 from ._integrator import direct_ground_irradiance, ground_reflection, source_segments
 from ._isotropic import isotropic_multiple_scattering_table, lookup_multiple_scattering
 from ._order_tables import lookup_single_scattering, order_tables
-from ._ordinates import diffuse_source, lookup_ground_irradiance, ordinate_tables, scaled_view_segments
+from ._ordinates import diffuse_source, lookup_ground_irradiance, ordinate_tables, peak_scattered_segments, scaled_view_segments
 from ._quadrature import DIRECTION_SETS
 from ._rays import Shells, ray_zenith_cosines
 
@@ -89,6 +89,12 @@ class ScatteringMethod(abc.ABC):
     def view_ray_batch(self, requested: int | None, count: int) -> int | None:
         """View rays computed at once, from the configuration's ``requested`` chunk size."""
         return requested
+
+    def single_correction(self, tables, rays, weights):
+        """Light the method adds to the single scattering of each segment ``[..., S-1, L]``, or
+        None; ``weights [..., L, n]`` are the scatterers' coefficients times their phase toward
+        the viewer."""
+        return None
 
     def aerial_segments(self, atmosphere, tables, rays, config):
         """The method's light scattered toward the camera by each segment of a path ending at a
@@ -375,6 +381,13 @@ class DiscreteOrdinates(ScatteringMethod):
         segments = scaled_view_segments(rays, tables.optics)  # [..., S-1, L, n]
         mean = 0.5 * (source[..., :-1, :, :] + source[..., 1:, :, :])
         return jnp.sum(segments * tables.optics.scattering.T * mean, axis=-1)
+
+    def single_correction(self, tables, rays, weights):
+        # The forward peak's light (Nakajima and Tanaka 1988's TMS correction, as DISORT's): the
+        # light delta-M counts as unscattered lights the single scattering too.
+        if not self.delta_m:
+            return None
+        return jnp.sum(peak_scattered_segments(rays, tables.optics) * weights[..., None, :, :], axis=-1)
 
     def ground_radiance(self, atmosphere, tables, rays, config):
         return ground_reflection(rays, lookup_ground_irradiance(tables, atmosphere, rays.mu_s[..., -1]), atmosphere.ground_albedo)

@@ -23,7 +23,9 @@ The equations (Chandrasekhar 1960; Stamnes et al. 1988 and the DISORT report, 20
   scattering and extinction (``beta_s' = (1 - f) beta_s``, ``beta_e' = beta_e - f beta_s``,
   ``chi_l' = (chi_l - f) / (1 - f)``): the light scattered into the peak counts as unscattered, so a
   few streams carry the aerosol's smooth part. The single scattering is not truncated (it is the
-  gathering's exact one, as DISORT's TMS correction makes it).
+  gathering's exact one, as DISORT's TMS correction makes it), and the light delta-M counts as
+  unscattered is added to it: the single scattering of the scaled sunbeam seen through the scaled
+  extinction, less the true one (:func:`peak_scattered_segments`).
 - Between levels the source is linear in optical depth, and each stream's radiance is carried
   across a layer exactly for that source: ``I(k + 1) = t I(k) + (e - t) J(k) + (1 - e) J(k + 1)``
   (``t = exp(-dtau / mu)``, ``e = (1 - t) / (dtau / mu)``). With the ground's reflection below and
@@ -372,6 +374,26 @@ def scaled_view_segments(rays: RayIntegrals, optics: ScaledOptics):
     g = rays.log_rho[..., None, :] - tau[..., :, None]
     dt = jnp.diff(rays.samples.distance_m, axis=-1)[..., None, None]
     return loglinear_segment_integral(g[..., :-1, :, :], g[..., 1:, :, :], dt)
+
+
+def peak_scattered_segments(rays: RayIntegrals, optics: ScaledOptics):
+    """The single scattering's share of the light that delta-M counts as unscattered, per segment
+    ``[..., S-1, L, n]`` [m]: ``integral rho_s V (T_sun' T_view' - T_sun T_view) dt``, the sun's and
+    the view's transmittance of the scaled extinction less those of the true one.
+
+    Light scattered into a forward peak goes on as if unscattered in the scaled field, so the
+    scaled sunbeam is brighter than the true one, and the light scattered toward the viewer
+    reaches it less dimmed; the diffuse field's orders >= 2 leave this light out (its first
+    scattering is the single scattering, which the view rays take exactly), so it is added here,
+    with the exact phase function: the TMS correction of Nakajima and Tanaka (1988), DISORT's.
+    It is the second order of a forward peak scattering followed by a scattering toward the
+    viewer, or the reverse; 0 without delta-M or forward peak."""
+    tau_view = rays.column_view @ optics.extinction  # [..., S, L]
+    tau_sun = rays.column_sun @ optics.extinction
+    g = rays.log_rho[..., None, :] - tau_view[..., :, None] - tau_sun[..., :, None]  # as the rays' own sun segments
+    dt = jnp.diff(rays.samples.distance_m, axis=-1)[..., None, None]
+    mean_visible = 0.5 * (rays.visible[..., :-1] + rays.visible[..., 1:])[..., None, None]
+    return loglinear_segment_integral(g[..., :-1, :, :], g[..., 1:, :, :], dt) * mean_visible - rays.sun_segments
 
 
 def lookup_ground_irradiance(tables: OrdinateTables, atmosphere, mu_s):

@@ -20,9 +20,9 @@ DATA = os.path.join(os.path.dirname(__file__), "data")
 DO = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates())
 
 
-def _plane_parallel(aerosol, **overrides):
+def _plane_parallel(aerosol, wavelengths_nm=(680.0, 550.0, 440.0), **overrides):
     params = dict(bottom_radius_m=1e10, top_radius_m=1e10 + 1e5, aerosol_density=aerosol, ground_albedo=0.0)
-    return skyjax.Atmosphere.bruneton2017([680.0, 550.0, 440.0], **(params | overrides))
+    return skyjax.Atmosphere.bruneton2017(list(wavelengths_nm), **(params | overrides))
 
 
 def _sun_row_values(table, atmosphere, mu_s):
@@ -104,7 +104,7 @@ def test_energy_is_conserved_over_a_white_ground(x64):
 def test_radiance_against_disort(x64, streams, median_bound, max_bound):
     # DISORT's all-orders radiance (96 streams), plane-parallel, black ground, on a subset of its
     # grid (view zenith 0-80, sun zenith 0-60). Measured on the full grid: 10 streams median
-    # 0.08 %, max 1.0 %; 16 streams median 0.012 %, max 0.065 % (where the single scattering's
+    # 0.064 %, max 0.76 %; 16 streams median 0.014 %, max 0.074 % (where the single scattering's
     # own quadrature, 0.05 %, takes over). The bounds are DISORT-8's and DISORT-16's accuracy.
     d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
     config = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=streams))
@@ -119,10 +119,30 @@ def test_radiance_against_disort(x64, streams, median_bound, max_bound):
     assert np.median(errors) < median_bound and errors.max() < max_bound, (np.median(errors), errors.max())
 
 
+def test_hazy_sky_against_disort_needs_the_forward_peak_light():
+    # DISORT (48 streams) on a sky of 8x the aerosol (optical depth 0.043 at 550 nm, Angstrom
+    # exponent 1.3; tests/data/README.md), sun zenith 30 and 60 deg, float32, 10 streams.
+    # Measured: median 0.064 / 0.063 %, max 0.60 / 0.69 %. Without the light delta-M counts as
+    # unscattered in the single scattering (ScatteringMethod.single_correction, the TMS
+    # correction) the sky is uniformly 0.5 % too dark: median 0.45 / 0.52 %, max 1.8 / 1.9 %.
+    d = np.load(os.path.join(DATA, "disort_haze_reference.npz"))
+    atm = skyjax.with_aerosol(_plane_parallel(1.0, wavelengths_nm=d["wavelength_nm"]), aod_550=8 * 4.44e-6 * 1200.0,
+                              angstrom_exponent=1.3)
+    views = views_from_zenith_azimuth(d["view_zenith_deg"][:, None], d["rel_azimuth_deg"][None, :])
+    for i, sun_zenith in enumerate(d["sun_zenith_deg"]):
+        L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 90.0 - sun_zenith), views, DO, altitude_m=0.0))
+        errors = np.abs(L / np.moveaxis(d["radiance"][:, i], 0, -1) - 1)
+        assert np.median(errors) < 0.002 and errors.max() < 0.012, (sun_zenith, np.median(errors), errors.max())
+
+
 @pytest.mark.parametrize("albedo, key", [(0.0, "a000"), (0.3, "a030")])
 def test_radiance_against_spherical_monte_carlo(albedo, key):
     # Sun at 10 deg, spherical planet, views from the horizon up, float32. Measured: median
-    # 0.28 % / 0.40 %, p95 0.77 % / 0.88 %, max 1.06 % / 1.19 % (MC 1-sigma 0.1-0.3 %).
+    # 0.52 % / 0.65 %, p95 1.35 % / 1.36 %, max 2.4 % / 2.2 % (MC 1-sigma 0.1-0.3 %); the largest
+    # at the horizon itself (+1.0 to +2.4 %, 0.3-1.4 % at 1 deg), where the forward peak's light
+    # along the view (ScatteringMethod.single_correction) assumes the neighbouring directions as
+    # bright as the view's while half of them end at the dark ground; without that light the
+    # median was 0.28 % / 0.40 %, but DISORT's hazy sky 0.5 % too dark everywhere.
     d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
     atm = skyjax.Atmosphere.bruneton2017(d["mc_wavelengths_nm"], ground_albedo=albedo)
     views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
