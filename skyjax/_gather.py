@@ -56,15 +56,21 @@ class ScatteringMaps(eqx.Module):
     radiance: jax.Array
 
 
+def single_segments(rays: RayIntegrals, method=None, method_tables=None):
+    """Per scatterer ``integral rho_s T_sun V T_view dt`` over each segment ``[..., S-1, L, n]``
+    [m], with the ``method``'s light added to it
+    (:meth:`~skyjax._methods.ScatteringMethod.single_segments`)."""
+    extra = None if method is None else method.single_segments(method_tables, rays)
+    return rays.sun_segments if extra is None else rays.sun_segments + extra
+
+
 def single_scattering_segments(atmosphere, rays: RayIntegrals, nu, scatterers, method=None, method_tables=None):
     """Phases ``[..., n]`` and the single-scattered light of each segment ``[..., S-1, L]`` (with
-    the ``method``'s correction of it, :meth:`~skyjax._methods.ScatteringMethod.single_correction`)."""
+    the ``method``'s light added, :func:`single_segments`)."""
     phases = species_phases(atmosphere, nu, scatterers)  # [..., n]
     beta = scattering_per_species(atmosphere, scatterers).T  # [L, n]
     weights = beta * phases[..., None, :]  # [..., L, n]
-    single = jnp.sum(rays.sun_segments * weights[..., None, :, :], axis=-1)
-    correction = None if method is None else method.single_correction(method_tables, rays, weights)
-    return phases, single if correction is None else single + correction
+    return phases, jnp.sum(single_segments(rays, method, method_tables) * weights[..., None, :, :], axis=-1)
 
 
 def gather(atmosphere, transmittance, method_tables, sun_direction, view_directions, viewer_altitude_m, config,
@@ -118,19 +124,28 @@ def radiance_for_views(atmosphere, transmittance, method_tables, sun, views, alt
     shape = views.shape[:-1]
     flat = views.reshape(-1, 3)
     flat = flat / jnp.linalg.norm(flat, axis=-1, keepdims=True)
-    grid = config.scattering.view_grid
-    on_grid = grid is not None and jnp.ndim(altitude) == 0
+    method = config.scattering
+    on_grid = method.view_grid is not None and jnp.ndim(altitude) == 0
+    if on_grid:
+        values = diffuse_on_grid(atmosphere, transmittance, method_tables, sun, flat, altitude, config, descending_shells,
+                                 light=grid_light)  # [N, L, C]
+        if method.single_on_grid:
+            # The single scattering's geometry (per scatterer) and the ground from the grid; the
+            # phase functions, which hold the aureole's peak, exact per view.
+            nu = jnp.clip(flat @ jnp.asarray(sun), -1.0, 1.0)
+            phases = species_phases(atmosphere, nu, config.scatterers)  # [N, n]
+            single = jnp.einsum("nlk,nk->nl", values[..., 1:-1], phases)
+            return (values[..., 0] + single + values[..., -1]).reshape(*shape, -1)
 
     def one(view):
         return gather(atmosphere, transmittance, method_tables, sun, view, altitude, config, descending_shells,
                       diffuse=not on_grid).radiance
 
     requested = config.ray_batch_size
-    batch = requested if on_grid else config.scattering.view_ray_batch(requested, flat.shape[0])
+    batch = requested if on_grid else method.view_ray_batch(requested, flat.shape[0])
     out = _chunked(one, flat, batch)
     if on_grid:
-        out = out + diffuse_on_grid(atmosphere, transmittance, method_tables, sun, flat, altitude, config,
-                                    descending_shells, light=grid_light)
+        out = out + values[..., 0]
     return out.reshape(*shape, -1)
 
 
@@ -203,8 +218,11 @@ def _taps(x, count):
 
 
 def diffuse_grid_light(atmosphere, transmittance, method_tables, sun, altitude, config, descending_shells=None):
-    """The method's diffuse light toward the viewer ``[2 rows, azimuths, L]`` along the rays of
-    ``config.scattering.view_grid`` (the sky side's rows, then the ground side's)."""
+    """The light toward the viewer along the rays of ``config.scattering.view_grid``, ``[2 rows,
+    azimuths, L, C]`` (the sky side's rows, then the ground side's): the method's diffuse light
+    (``C = 1``), and where the method has ``single_on_grid`` also the single scattering's integral
+    per scatterer without its phase function (``beta_s integral rho_s T_sun V T_view dt``, with the
+    method's light added, :func:`single_segments`) and the ground's reflection (``C = n + 2``)."""
     rows, azimuths = config.scattering.view_grid
     dtype = atmosphere.bottom_radius_m.dtype
     horizon, limb, above = _horizon_and_limb(atmosphere, altitude)
@@ -217,18 +235,28 @@ def diffuse_grid_light(atmosphere, transmittance, method_tables, sun, altitude, 
     relative = jnp.linspace(0.0, jnp.pi, azimuths, dtype=dtype)
     azimuth = _azimuth(sun) + relative
     grid_views = direction(azimuth[None, None, :], elevation[:, :, None]).reshape(-1, 3)
+    method = config.scattering
+    beta = scattering_per_species(atmosphere, config.scatterers).T  # [L, n]
 
     def one(view):
-        return gather(atmosphere, transmittance, method_tables, sun, view, altitude, config, descending_shells,
-                      single=False).radiance
+        rays = trace_rays(atmosphere, transmittance, sun, view, altitude, config.shells, config.species, config.has("shadow"),
+                          descending_shells)
+        light = [jnp.sum(method.view_segments(atmosphere, method_tables, rays, view, sun, altitude, config), axis=-2)]
+        if method.single_on_grid:
+            geometry = jnp.sum(single_segments(rays, method, method_tables), axis=-3) * beta  # [L, n]
+            ground = method.ground_radiance(atmosphere, method_tables, rays, config) if config.has("ground") else None
+            light += [geometry, jnp.zeros_like(light[0])[:, None] if ground is None else ground[:, None]]
+            return jnp.concatenate([light[0][:, None]] + light[1:], axis=-1)
+        return light[0][:, None]
 
-    batch = config.scattering.view_ray_batch(config.ray_batch_size, grid_views.shape[0])
-    return _chunked(one, grid_views, batch).reshape(2 * rows, azimuths, -1)
+    batch = method.view_ray_batch(config.ray_batch_size, grid_views.shape[0])
+    out = _chunked(one, grid_views, batch)
+    return out.reshape(2 * rows, azimuths, *out.shape[1:])
 
 
 def diffuse_on_grid(atmosphere, transmittance, method_tables, sun, views, altitude, config, descending_shells=None,
                     light=None):
-    """The method's diffuse light toward the viewer ``[N, L]`` for unit views ``[N, 3]``: computed
+    """The light of :func:`diffuse_grid_light` ``[N, L, C]`` for unit views ``[N, 3]``: computed
     for the ``2 x rows x azimuths`` rays of ``config.scattering.view_grid`` (or given, ``light``
     from :func:`diffuse_grid_light`: a fit's chunks of views share one grid) and interpolated
     (Catmull-Rom in the elevation coordinate of each side of the horizon and in relative
@@ -252,8 +280,8 @@ def diffuse_on_grid(atmosphere, transmittance, method_tables, sun, views, altitu
     row, row_weight = _taps(x, rows)  # [N, 4]
     column, column_weight = _taps(y, azimuths)
     row = row + to_ground.astype(jnp.int32)[:, None] * rows
-    values = light[row[:, :, None], column[:, None, :]]  # [N, 4, 4, L]
-    return jnp.einsum("nijl,ni,nj->nl", values, row_weight, column_weight)
+    values = light[row[:, :, None], column[:, None, :]]  # [N, 4, 4, L, C]
+    return jnp.einsum("nijlc,ni,nj->nlc", values, row_weight, column_weight)
 
 
 def direct_sun_transmittance(atmosphere, sun, altitude, config):

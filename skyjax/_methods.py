@@ -66,6 +66,8 @@ class ScatteringMethod(abc.ABC):
     #: (rows per side of the horizon, relative azimuths) of a grid on which the view rays' diffuse
     #: light is computed and interpolated (skyjax._gather.diffuse_on_grid), or None: every ray
     view_grid = None
+    #: whether the single scattering's geometry and the ground are taken from that grid too
+    single_on_grid = False
 
     @abc.abstractmethod
     def tables(self, atmosphere, transmittance, config):
@@ -90,10 +92,9 @@ class ScatteringMethod(abc.ABC):
         """View rays computed at once, from the configuration's ``requested`` chunk size."""
         return requested
 
-    def single_correction(self, tables, rays, weights):
-        """Light the method adds to the single scattering of each segment ``[..., S-1, L]``, or
-        None; ``weights [..., L, n]`` are the scatterers' coefficients times their phase toward
-        the viewer."""
+    def single_segments(self, tables, rays):
+        """Light the method adds to each segment's single scattering, per scatterer as the rays'
+        ``sun_segments`` ``[..., S-1, L, n]`` [m] (times coefficient and phase), or None."""
         return None
 
     def aerial_segments(self, atmosphere, tables, rays, config):
@@ -337,6 +338,14 @@ class DiscreteOrdinates(ScatteringMethod):
             the rays on which the diffuse light toward the viewer is computed and interpolated
             (``skyjax._gather.diffuse_on_grid``; the single scattering and the ground stay exact
             per view), or None: along every view ray.
+        single_on_grid: take the single scattering's geometry (per scatterer, without its phase
+            function) and the ground's reflection from the view grid too, the phase functions
+            exact per view: no ray is traced per view (3x faster on 7371 views; for images and
+            dense maps). Against the exact per-view single scattering (Earth, ground albedo 0.3):
+            above the horizon from 10 m and 1 km within 0.05 % (p95) and 1 % (max, twilight 3.5 %);
+            from 10 km in twilight p95 3 %, max 30 %; from 100 km p95 1.4 %, max 6 %; just below
+            the horizon of a 10 m viewer (0.01-0.5 deg, where the rays to the ground shorten from
+            57 km to 1 km) up to 15 %. Off by default.
     """
 
     streams: int = 10
@@ -345,6 +354,7 @@ class DiscreteOrdinates(ScatteringMethod):
     modes: int | None = None
     delta_m: bool = True
     view_grid: tuple[int, int] | None = (32, 25)
+    single_on_grid: bool = False
 
     def __post_init__(self):
         _positive_int("DiscreteOrdinates", "streams", self.streams, 2)
@@ -356,6 +366,10 @@ class DiscreteOrdinates(ScatteringMethod):
             _positive_int("DiscreteOrdinates", "modes", self.modes, 1)
         if not isinstance(self.delta_m, bool):
             raise ValueError(f"DiscreteOrdinates.delta_m must be True or False, got {self.delta_m!r}")
+        if not isinstance(self.single_on_grid, bool):
+            raise ValueError(f"DiscreteOrdinates.single_on_grid must be True or False, got {self.single_on_grid!r}")
+        if self.single_on_grid and self.view_grid is None:
+            raise ValueError("DiscreteOrdinates.single_on_grid needs a view_grid")
         if self.view_grid is not None:
             object.__setattr__(self, "view_grid", _int_tuple("DiscreteOrdinates", "view_grid", self.view_grid, 2, 2,
                                                              "elevations per side of the horizon, relative azimuths"))
@@ -382,12 +396,10 @@ class DiscreteOrdinates(ScatteringMethod):
         mean = 0.5 * (source[..., :-1, :, :] + source[..., 1:, :, :])
         return jnp.sum(segments * tables.optics.scattering.T * mean, axis=-1)
 
-    def single_correction(self, tables, rays, weights):
+    def single_segments(self, tables, rays):
         # The forward peak's light (Nakajima and Tanaka 1988's TMS correction, as DISORT's): the
         # light delta-M counts as unscattered lights the single scattering too.
-        if not self.delta_m:
-            return None
-        return jnp.sum(peak_scattered_segments(rays, tables.optics) * weights[..., None, :, :], axis=-1)
+        return peak_scattered_segments(rays, tables.optics) if self.delta_m else None
 
     def ground_radiance(self, atmosphere, tables, rays, config):
         return ground_reflection(rays, lookup_ground_irradiance(tables, atmosphere, rays.mu_s[..., -1]), atmosphere.ground_albedo)

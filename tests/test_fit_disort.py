@@ -16,7 +16,7 @@ Measured (one fit per sun zenith): the reference sky at sun zenith 0 / 30 / 60 d
 column, so the method's Rayleigh error, up to 0.7 % at 10 streams, moves the exponent); the hazy
 sky at 30 / 60 deg, optical depth -0.08 / -0.02 %, exponent -0.009 / -0.017 (1.3 %); residual RMS
 0.13-0.26 % of the radiance. Before the method added the forward peak's light to the single
-scattering (ScatteringMethod.single_correction) the hazy sky's optical depth came out +1.0 / +1.8 %.
+scattering (ScatteringMethod.single_segments) the hazy sky's optical depth came out +1.0 / +1.8 %.
 """
 
 import json

@@ -123,7 +123,7 @@ def test_hazy_sky_against_disort_needs_the_forward_peak_light():
     # DISORT (48 streams) on a sky of 8x the aerosol (optical depth 0.043 at 550 nm, Angstrom
     # exponent 1.3; tests/data/README.md), sun zenith 30 and 60 deg, float32, 10 streams.
     # Measured: median 0.064 / 0.063 %, max 0.60 / 0.69 %. Without the light delta-M counts as
-    # unscattered in the single scattering (ScatteringMethod.single_correction, the TMS
+    # unscattered in the single scattering (ScatteringMethod.single_segments, the TMS
     # correction) the sky is uniformly 0.5 % too dark: median 0.45 / 0.52 %, max 1.8 / 1.9 %.
     d = np.load(os.path.join(DATA, "disort_haze_reference.npz"))
     atm = skyjax.with_aerosol(_plane_parallel(1.0, wavelengths_nm=d["wavelength_nm"]), aod_550=8 * 4.44e-6 * 1200.0,
@@ -140,7 +140,7 @@ def test_radiance_against_spherical_monte_carlo(albedo, key):
     # Sun at 10 deg, spherical planet, views from the horizon up, float32. Measured: median
     # 0.52 % / 0.65 %, p95 1.35 % / 1.36 %, max 2.4 % / 2.2 % (MC 1-sigma 0.1-0.3 %); the largest
     # at the horizon itself (+1.0 to +2.4 %, 0.3-1.4 % at 1 deg), where the forward peak's light
-    # along the view (ScatteringMethod.single_correction) assumes the neighbouring directions as
+    # along the view (ScatteringMethod.single_segments) assumes the neighbouring directions as
     # bright as the view's while half of them end at the dark ground; without that light the
     # median was 0.28 % / 0.40 %, but DISORT's hazy sky 0.5 % too dark everywhere.
     d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
@@ -254,6 +254,28 @@ def test_view_grid_interpolates_the_per_ray_diffuse_light(altitude, sun_elevatio
     error = np.abs(grid - per_ray)[lit] / per_ray[lit]
     assert np.all(np.isfinite(grid)) and np.percentile(error, 95) < p95_bound and error.max() < max_bound
     assert np.all(np.abs(grid[~lit]) <= 1e-5 * per_ray.max())  # the limb ray itself grazes the top: 3e-6
+
+
+def test_single_scattering_on_the_view_grid():
+    # single_on_grid: the single scattering's integral per scatterer (without its phase function)
+    # and the ground from the grid, the phase exact per view. Against the exact per-view single
+    # scattering, 10 m, sun 10 deg, ground albedo 0.3. Measured: sky side (elevation >= 0.05 deg)
+    # max 0.028 %; the ground side from 1 deg below the horizon max 0.14 %, at 0.2-0.5 deg below
+    # 0.39 %; closer to the horizon (the ground's rays shorten from 57 to 0.6 km over 0.01-1 deg)
+    # up to 15 % at 0.12 deg below it (Earth's aerosol, sun 2 deg), stated in the method's docs.
+    method = skyjax.DiscreteOrdinates(streams=4, layers=8, sun_rows=8)
+    atm = skyjax.Atmosphere.bruneton2017(ground_albedo=0.3)
+    elevation = np.concatenate([np.linspace(-89.0, -1.0, 8), [-0.5, -0.2, 0.05, 0.2, 0.5, 1.0, 2.0], np.linspace(4.0, 89.5, 10)])
+    azimuth = np.linspace(0.0, 360.0, 25)[:-1] + 1.7
+    views = views_from_zenith_azimuth(90.0 - np.repeat(elevation, azimuth.size), np.tile(azimuth, elevation.size))
+    sun = skyjax.sun_direction(0.0, 10.0)
+    exact = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(scattering=method)))
+    grid = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(scattering=dataclasses.replace(method, single_on_grid=True))))
+    error = np.abs(grid / exact - 1).reshape(elevation.size, azimuth.size, -1)
+    sky, ground = elevation >= 0.05, elevation <= -1.0
+    assert error[sky].max() < 1e-3 and error[ground].max() < 5e-3 and error.max() < 1.2e-2, (error[sky].max(), error[ground].max())
+    with pytest.raises(ValueError, match="single_on_grid needs a view_grid"):
+        skyjax.DiscreteOrdinates(view_grid=None, single_on_grid=True)
 
 
 # 41 s (the gradient through every input); the hard-views test keeps the grid's gradients in the
