@@ -58,6 +58,7 @@ DEFAULT_REFERENCE = os.path.join(ROOT, "..", "shared", "reference")
 CONFIGS = [
     ("DiscreteOrdinates()", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates())),
     ("DiscreteOrdinates(streams=16)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=16))),
+    ("DiscreteOrdinates(single_on_grid=True)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True))),
     ("DiscreteOrdinates(view_grid=None)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(view_grid=None))),
     ("fast", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
 ]

@@ -342,8 +342,8 @@ class DiscreteOrdinates(ScatteringMethod):
             function) and the ground's reflection from the view grid too, the phase functions
             exact per view: no ray is traced per view (3x faster on 7371 views; for images and
             dense maps). Against the exact per-view single scattering (Earth, ground albedo 0.3):
-            above the horizon from 10 m and 1 km within 0.05 % (p95) and 1 % (max, twilight 3.5 %);
-            from 10 km in twilight p95 3 %, max 30 %; from 100 km p95 1.4 %, max 6 %; just below
+            above the horizon from 10 m within 0.05 %; from 1 km p95 0.2 %, max 1 % (twilight
+            3.5 %); from 10 km in twilight p95 3 %, max 30 %; from 100 km p95 1.4 %, max 6 %; just below
             the horizon of a 10 m viewer (0.01-0.5 deg, where the rays to the ground shorten from
             57 km to 1 km) up to 15 %. Off by default.
     """
