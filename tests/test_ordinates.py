@@ -104,7 +104,8 @@ def test_energy_is_conserved_over_a_white_ground(x64):
 def test_radiance_against_disort(x64, streams, median_bound, max_bound):
     # DISORT's all-orders radiance (96 streams), plane-parallel, black ground, on a subset of its
     # grid (view zenith 0-80, sun zenith 0-60). Measured on the full grid: 10 streams median
-    # 0.064 %, max 0.76 %; 16 streams median 0.014 %, max 0.074 % (where the single scattering's
+    # 0.064 %, max 0.76 %; 16 streams median 0.014 %, max 0.074 % (0.086 % before the forward
+    # peak's light was added to the single scattering; where the single scattering's
     # own quadrature, 0.05 %, takes over). The bounds are DISORT-8's and DISORT-16's accuracy.
     d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
     config = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=streams))
