@@ -179,7 +179,7 @@ def _default_memory_budget():
 
 # The names of SkyConfig.preset (skyjax._config.PRESETS; tests/test_cli.py checks they agree), here
 # so that --help needs no JAX.
-PRESET_NAMES = ("draft", "fast", "high", "reference")
+PRESET_NAMES = ("default", "fast", "single", "seed", "draft", "high", "reference")
 
 # --scattering NAME -> the scattering method class exported by skyjax (skyjax._methods). A new
 # method is one more entry; its fields are reachable with --scattering-option FIELD=VALUE.

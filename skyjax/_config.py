@@ -3,7 +3,8 @@
 A :class:`SkyConfig` is frozen and hashable; it is a static argument of every jitted function,
 so changing it recompiles (by design) while changing an :class:`~skyjax.Atmosphere` does not.
 The scattering method is an object in it (:mod:`skyjax._methods`):
-``SkyConfig(scattering=skyjax.ExactOrders(orders=5))``.
+``SkyConfig(scattering=skyjax.ExactOrders(orders=5))``; ``SkyConfig()`` alone is the accurate
+method, :class:`~skyjax.DiscreteOrdinates` (every order, Lambertian ground).
 """
 
 from __future__ import annotations
@@ -23,10 +24,15 @@ EFFECTS = ("rayleigh", "mie", "ozone", "multiple", "ground", "shadow", "sun_disk
 _SPECIES_EFFECT = (("rayleigh", "rayleigh"), ("aerosol", "mie"), ("ozone", "ozone"))
 METHODS = {cls.__name__: cls for cls in (SingleScattering, IsotropicMultiple, ExactOrders, DiscreteOrdinates)}
 
-# Named presets of SkyConfig.preset: field values (the rest default).
+# Named presets of SkyConfig.preset: field values (the rest default; SkyConfig.preset's docstring
+# has what each was measured to reach).
 PRESETS = {
-    "draft": dict(shell_count=10, shell_placement="uniform"),
-    "fast": dict(shell_count=10, scattering=IsotropicMultiple()),
+    "default": dict(),
+    "fast": dict(scattering=DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(16, 13)),
+                 shell_count=10, transmittance_shape=(32, 64)),
+    "single": dict(scattering=SingleScattering()),
+    "seed": dict(scattering=ExactOrders(orders=2, n_omega=15), shell_count=40),
+    "draft": dict(scattering=SingleScattering(), shell_count=10, shell_placement="uniform"),
     "high": dict(scattering=ExactOrders(orders=5, n_omega=15, phase_normalization=True)),
     "reference": dict(scattering=ExactOrders(orders=6, n_omega=64), shell_count=100, transmittance_shape=(128, 256),
                       transmittance_steps=128),
@@ -87,6 +93,16 @@ def _legacy_spelling(fields: dict) -> str:
     return f"SkyConfig(scattering=skyjax.{type(method).__name__}({args}))"
 
 
+def _default_method(effects) -> ScatteringMethod:
+    """The method of a configuration that names none: the accurate one, or single scattering when
+    ``effects`` leaves out ``"multiple"`` (the only method it allows)."""
+    try:
+        multiple = isinstance(effects, str) or "multiple" in set(effects)
+    except TypeError:  # not a set of names: SkyConfig._check_effects says so
+        multiple = True
+    return DiscreteOrdinates() if multiple else SingleScattering()
+
+
 def _positive_int(name, value, minimum=1):
     check_integer(f"SkyConfig.{name}", value, minimum)
 
@@ -109,10 +125,15 @@ class SkyConfig:
             method's table rays.
         transmittance_shape: (altitudes, zenith cosines) of the transmittance table.
         transmittance_steps: quadrature segments per ray when building the transmittance table.
-        scattering: the scattering method (:mod:`skyjax._methods`): :class:`~skyjax.SingleScattering`
-            (default: order 1, black ground), :class:`~skyjax.IsotropicMultiple` (all orders >= 2
+        scattering: the scattering method (:mod:`skyjax._methods`): :class:`~skyjax.DiscreteOrdinates`
+            (default: every order at once by discrete ordinates, with the ground's reflection;
+            within 0.1 % (median) of DISORT and 0.3-0.4 % of a spherical Monte Carlo),
+            :class:`~skyjax.SingleScattering` (order 1, black ground: 20-45 % too dark where
+            multiple scattering matters), :class:`~skyjax.IsotropicMultiple` (all orders >= 2
             from an isotropic table, after Hillaire 2020) or :class:`~skyjax.ExactOrders` (orders
             2..N exactly; ``orders=2`` is the seed paper's second order); each owns its fields.
+            Left out (None) with ``"multiple"`` absent from ``effects``, it is
+            ``SingleScattering()`` (the only method such a configuration allows).
         ray_batch_size: view rays per chunk in :func:`skyjax.radiance`; bounds memory for large
             images (``None``: all rays at once).
         effects: the physical effects computed (a frozenset of names from ``EFFECTS``; default
@@ -131,7 +152,9 @@ class SkyConfig:
             :func:`skyjax.aerial_perspective` refuses a configuration without it.
 
     The fields of earlier versions (``orders``, ``n_omega``, ``multiple_scattering``, ...) are
-    accepted with a warning that names the new spelling, and read from files by :meth:`from_dict`.
+    accepted with a warning that names the new spelling, and read from files by :meth:`from_dict`
+    (which reads a dictionary without a method as single scattering, the default of the versions
+    that wrote one).
     """
 
     map_shape: tuple[int, int] = (32, 60)
@@ -141,7 +164,7 @@ class SkyConfig:
     shell_placement: str = "quadratic"
     transmittance_shape: tuple[int, int] = (64, 128)
     transmittance_steps: int = 32
-    scattering: ScatteringMethod = SingleScattering()
+    scattering: ScatteringMethod = DiscreteOrdinates()
     ray_batch_size: int | None = 65536
     effects: frozenset = frozenset(EFFECTS)
 
@@ -160,7 +183,7 @@ class SkyConfig:
         values = dict(map_shape=map_shape, elevation_range_deg=elevation_range_deg, elevation_spacing=elevation_spacing,
                       shell_count=shell_count, shell_placement=shell_placement, transmittance_shape=transmittance_shape,
                       transmittance_steps=transmittance_steps,
-                      scattering=SingleScattering() if scattering is None else scattering,
+                      scattering=_default_method(effects) if scattering is None else scattering,
                       ray_batch_size=ray_batch_size, effects=effects)
         for name, value in values.items():
             object.__setattr__(self, name, value)
@@ -273,15 +296,40 @@ class SkyConfig:
     def preset(cls, name: str, **changes) -> "SkyConfig":
         """A named quality preset (:data:`PRESETS`), with any field changed by ``changes``.
 
-        Each is a point of the measured accuracy-time front (``experiments/accuracy_vs_time.py``,
-        results in ``experiments/results/accuracy_vs_time.json`` and docs/accuracy.md; errors
-        against a float64 reference of all orders, median over the 16 x 32 sky map, for a clear
-        noon / low sun (5°) / hazy sky; steady time of that map on a 2-core CPU, float32):
+        Measured two ways. (a) ``experiments/bench_vs_disort.py`` (results in
+        ``experiments/results/bench_vs_disort.json``, docs/speed.md): relative error against the
+        96-stream DISORT on six plane-parallel skies (median / p95 / max) and against a spherical
+        Monte Carlo (sun at 10°, views from the horizon up, black ground / albedo 0.3: median /
+        p95), and the steady time of one of those skies (7371 views, 3 wavelengths, float32)
+        beside DISORT-8's in the same run on a shared 2-core CPU. (b)
+        ``experiments/accuracy_vs_time.py`` (``experiments/results/accuracy_vs_time.json``,
+        docs/accuracy.md): median error against a float64 reference of all orders over the
+        16 x 32 sky map for a clear noon / low sun (5°) / hazy sky, and the steady time of that map.
 
-        - ``"draft"``: single scattering, 10 uniform shells: 6 ms; 26 / 22 / 29 % (all multiple
+        - ``"default"``: ``SkyConfig()``, ``DiscreteOrdinates()`` (10 streams, 32 layers, 32 sun
+          rows, 40 shells): (a) DISORT 0.08 / 0.59 / 0.99 %, Monte Carlo 0.29 / 0.81 % and
+          0.40 / 0.89 %; in twilight (sun -3°, ``tests/data/ordinates_reference.npz``) median
+          0.5 %, p95 6.0 / 4.8 %; 14-22 times DISORT-8's time, 13-19 s to compile.
+        - ``"fast"``: ``DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4,
+          view_grid=(16, 13))``, 10 shells, a 32 x 64 transmittance table: (a) DISORT
+          0.42 / 1.2 / 1.7 % (DISORT-8 itself: 0.32 / 1.1 / 1.5 %), Monte Carlo 0.65 / 2.9 % and
+          0.53 / 2.8 % (max 5.9 / 5.1 %); 2.5-3.6 times DISORT-8's time (0.045-0.073 s against
+          0.018-0.027 s per sky; min and median of three runs), 12-19 s to compile. The target,
+          DISORT-8's time at a median <= 2 % and p95 <= 5 %, is missed by that factor: the exact
+          single scattering of the 7371 rays alone (10 shells) takes 1.9-2.8 times DISORT-8's
+          time. Of the other candidates (``bench_vs_disort.py --candidates``), 6 streams with
+          every mode take the same time at twice the error (1.5 / 2.9 %), 4 streams 2.3-2.9 times
+          at 3.7 / 5.3 % (too inaccurate). Not for twilight: with the sun 3° below the horizon its
+          median error is 8 % (p95 10 %; the 16 sun rows and 10 shells).
+        - ``"single"``: ``SingleScattering()`` (``SkyConfig()``'s method in earlier versions):
+          order 1 over a black ground, 40 shells: (b) 8.6 ms; 29 / 21 / 36 % too dark; (a) at 10
+          shells, DISORT 15 / 35 / 40 %, Monte Carlo 19 / 41 % and 26 / 49 %.
+        - ``"seed"``: the seed paper's method, ``ExactOrders(orders=2, n_omega=15)`` (orders 1 and 2,
+          Rayleigh and Mie in both), 40 shells, its 32 x 60 map: (b) 0.80 s; 6.1 / 4.9 / 11 %
+          (orders >= 3 missing); the paper's whole workload, 1.0-1.5 s steady
+          (``experiments/results/bench_orders.json``).
+        - ``"draft"``: single scattering, 10 uniform shells: (b) 6 ms; 26 / 22 / 29 % (all multiple
           scattering missing: a quick look only).
-        - ``"fast"``: ``IsotropicMultiple()``, 10 shells: 60 ms; 0.8 / 3.4 / 4.7 %, CIELAB ΔE
-          0.3 / 0.9 / 1.4.
         - ``"high"``: ``ExactOrders(orders=5, n_omega=15, phase_normalization=True)``: about 4 s;
           over the planner's grid of scenes (``skyjax.plan``, ``skyjax/data/planner_model.json``;
           worst wavelength 380-800 nm, viewer at 10 m or 10 km) median errors at most
@@ -292,6 +340,11 @@ class SkyConfig:
         - ``"reference"``: ``ExactOrders(orders=6, n_omega=64)``, 100 shells, fine transmittance
           table (use it in float64): within 0.04 % (median) and 0.54 % (max) of DISORT, 0.3 % /
           2.9 % of a spherical Monte Carlo (``experiments/results/validate_disort.json``).
+
+        The isotropic table of the former ``"fast"`` is
+        ``SkyConfig(scattering=IsotropicMultiple(), shell_count=10)``: (a) DISORT 1.6 / 3.7 / 4.3 %,
+        Monte Carlo 2.9 / 5.5 % and 5.4 / 13 %, 7-13 times DISORT-8's time; (b) 60 ms;
+        0.8 / 3.4 / 4.7 %.
         """
         if name not in PRESETS:
             raise ValueError(f"SkyConfig.preset name must be one of {tuple(PRESETS)}, got {name!r}")
@@ -308,9 +361,14 @@ class SkyConfig:
     @classmethod
     def from_dict(cls, fields: dict) -> "SkyConfig":
         """Inverse of :meth:`to_dict`; also reads the dictionaries of earlier versions (with
-        ``orders``, ``multiple_scattering``, ... in place of ``scattering``)."""
+        ``orders``, ``multiple_scattering``, ... in place of ``scattering``). A dictionary with
+        neither ``scattering`` nor those fields was written when the default method was single
+        scattering (``to_dict`` always writes the method), and reads as ``SingleScattering()``, not
+        as today's default."""
         fields = {k: tuple(v) if isinstance(v, list) and k != "effects" else v for k, v in fields.items()}
         legacy = {k: fields.pop(k) for k in list(fields) if k in _LEGACY_FIELDS}
+        if "scattering" not in fields and not legacy:
+            fields["scattering"] = SingleScattering()
         if "effects" in fields:
             fields["effects"] = frozenset(fields["effects"])
         scattering = fields.pop("scattering", None)

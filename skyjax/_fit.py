@@ -589,8 +589,12 @@ def fit(
             (``"equirectangular"``, ``"fisheye"`` or a :class:`~skyjax.PinholeCamera`, see
             :func:`camera_directions`), then ``measured`` is the image ``[rows, cols, C]``.
         measured: the data ``[..., C]`` (any linear unit when an exposure is fitted).
-        config: the sky's resolution and method (static). Real skies need multiple scattering:
-            ``SkyConfig(scattering=skyjax.IsotropicMultiple())``.
+        config: the sky's resolution and method (static). The default, ``SkyConfig()``, is the
+            accurate method (``DiscreteOrdinates()``, every order): a model without multiple
+            scattering is 20-45 % too dark and biases what is fitted (the aerosol above all).
+            ``SkyConfig(scattering=skyjax.IsotropicMultiple())`` compiles in a fraction of the
+            time and needs less memory, a few per cent less accurate (``skyjax fit`` uses it, with 24
+            shells, for images of many pixels); docs/fitting.md has the times of both.
         parameters: names from ``FIT_PARAMETERS`` (a tuple or a comma-separated string):
             ``aerosol_density``, ``mie_scale_height_m``, ``rayleigh_scale_height_m``,
             ``rayleigh_density``, ``mie_g``, ``ground_albedo`` (one grey value; needs multiple

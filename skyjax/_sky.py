@@ -170,7 +170,8 @@ def sky_map(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig
     Args:
         atmosphere: the physical parameters.
         sun_direction: ENU unit vector toward the sun ``[3]`` (:func:`skyjax.sun_direction`).
-        config: resolutions and method (static: a new config compiles anew).
+        config: resolutions and method (static: a new config compiles anew); the default,
+            ``SkyConfig()``, computes every order by discrete ordinates (``DiscreteOrdinates()``).
         altitude_m: viewer altitude above the ground [m], any value >= 0 (space included).
         units: ``"relative"`` (1/sr per unit solar irradiance) or ``"absolute"``
             (W m^-2 sr^-1 nm^-1, with ``atmosphere.solar_irradiance``).

@@ -14,7 +14,7 @@ import skyjax
 from conftest import alien_atmosphere
 from helpers import central_difference, views_from_zenith_azimuth
 
-CONFIG = skyjax.SkyConfig(shell_count=16, transmittance_shape=(32, 64))
+CONFIG = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=16, transmittance_shape=(32, 64))
 # Up, toward the sun, away from it, near and below the horizon (the last two reach the ground).
 VIEWS = views_from_zenith_azimuth(np.array([0.0, 60.0, 45.0, 89.0, 95.0, 120.0]), np.array([0.0, 170.0, 0.0, 200.0, 30.0, 250.0]))
 

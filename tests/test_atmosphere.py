@@ -101,7 +101,7 @@ def test_atmosphere_is_a_pytree_of_arrays(alien):
 def test_invalid_values_are_refused_inside_jit():
     # Values swapped in with tree_at bypass the constructor; the jitted render checks them.
     atm = skyjax.Atmosphere.earth()
-    config = skyjax.SkyConfig(map_shape=(4, 4), shell_count=4)
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), map_shape=(4, 4), shell_count=4)
     sun = skyjax.sun_direction(0.0, 30.0)
     for name, value in [("aerosol_density", -0.5), ("mie_g", 1.0), ("top_radius_m", 6.0e6)]:
         bad = eqx.tree_at(lambda a: getattr(a, name), atm, jnp.asarray(value))
@@ -119,13 +119,32 @@ def test_invalid_values_are_refused_inside_jit():
 
 
 def test_quality_presets():
-    # The presets are the measured accuracy-time front's points (experiments/accuracy_vs_time.py);
+    # The presets are measured points of accuracy against time (SkyConfig.preset's docstring);
     # here: they build valid configurations, take overrides, and unknown names are refused.
+    default = skyjax.SkyConfig.preset("default")
+    assert default == skyjax.SkyConfig() and default.scattering == skyjax.DiscreteOrdinates()
     fast = skyjax.SkyConfig.preset("fast")
-    assert fast.scattering == skyjax.IsotropicMultiple() and fast.shell_count == 10
+    assert isinstance(fast.scattering, skyjax.DiscreteOrdinates) and fast.shell_count == 10
+    assert skyjax.SkyConfig.preset("single") == skyjax.SkyConfig(scattering=skyjax.SingleScattering())
+    seed = skyjax.SkyConfig.preset("seed")
+    assert seed.scattering == skyjax.ExactOrders(orders=2, n_omega=15) and seed.shell_count == 40 and seed.map_shape == (32, 60)
     high = skyjax.SkyConfig.preset("high").scattering
     assert high.orders == 5 and high.phase_normalization
     assert skyjax.SkyConfig.preset("reference", map_shape=(8, 16)).map_shape == (8, 16)
     assert skyjax.SkyConfig.preset("draft").scattering == skyjax.SingleScattering()
     with pytest.raises(ValueError, match="draft"):
         skyjax.SkyConfig.preset("ultra")
+
+
+def test_a_dictionary_without_a_method_is_single_scattering():
+    # SkyConfig() is DiscreteOrdinates now; the versions whose default was single scattering wrote
+    # dictionaries (file headers, plans, the planner's candidates) without a "scattering" key, and
+    # they must read back as what they meant, not as the new default.
+    old = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=12).to_dict()
+    del old["scattering"]
+    assert skyjax.SkyConfig.from_dict(old).scattering == skyjax.SingleScattering()
+    assert skyjax.SkyConfig.from_dict({"shell_count": 10}) == skyjax.SkyConfig(shell_count=10, scattering=skyjax.SingleScattering())
+    # What this version writes names its method, the default's included.
+    assert skyjax.SkyConfig.from_dict(skyjax.SkyConfig().to_dict()) == skyjax.SkyConfig()
+    # Without the "multiple" effect the only method allowed, single scattering, is the default.
+    assert skyjax.SkyConfig(effects={"rayleigh", "mie"}).scattering == skyjax.SingleScattering()

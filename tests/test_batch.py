@@ -14,7 +14,7 @@ import skyjax
 from skyjax._cli import main
 from skyjax._batch import batch_trace_count
 
-CONFIG = skyjax.SkyConfig(map_shape=(12, 16), shell_count=16)
+CONFIG = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), map_shape=(12, 16), shell_count=16)
 SUNS = [(0.0, 30.0), (45.0, 5.0), (90.0, -3.0), (200.0, 60.0), (300.0, 0.5), (10.0, 85.0)]
 
 
@@ -54,7 +54,7 @@ def test_four_simulated_devices_match_one(tmp_path):
         f"""
         import jax, jax.numpy as jnp, numpy as np, skyjax
         assert len(jax.devices()) == 4, jax.devices()
-        config = skyjax.SkyConfig(map_shape=(12, 16), shell_count=16)
+        config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), map_shape=(12, 16), shell_count=16)
         suns = jnp.stack([skyjax.sun_direction(az, el) for az, el in {SUNS!r}])
         out = skyjax.sky_map_batch(skyjax.Atmosphere.earth(), suns, config, batch_size=1)
         np.save({str(tmp_path / "four.npy")!r}, np.asarray(out.radiance))

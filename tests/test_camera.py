@@ -43,8 +43,8 @@ def test_pixel_direction_round_trip():
 
 def test_render_through_a_pinhole_camera():
     cam = skyjax.PinholeCamera(fov_deg=50.0, yaw_deg=180.0, pitch_deg=20.0, roll_deg=0.0, width=13, height=9)
-    image = skyjax.render_image(skyjax.Atmosphere.earth(), skyjax.sun_direction(180.0, 20.0), skyjax.SkyConfig(shell_count=12),
-                                camera=cam, sun_disk=True)
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=12)
+    image = skyjax.render_image(skyjax.Atmosphere.earth(), skyjax.sun_direction(180.0, 20.0), config, camera=cam, sun_disk=True)
     L = np.asarray(image.radiance)
     assert L.shape == (9, 13, 3) and np.all(np.isfinite(L))
     assert L[4, 6].sum() > 100 * np.median(L.sum(axis=-1))  # the sun is in the middle of the frame

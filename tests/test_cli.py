@@ -71,7 +71,7 @@ def _sky_exr(path, aerosol_density, exposure):
     """A tiny equirectangular sky as the CLI's fit models it (RGB wavelengths, 12 shells, single
     scattering to keep the test's compilation short, linear sRGB), times an exposure unknown to the fit."""
     atm = skyjax.Atmosphere.earth(aerosol_density=aerosol_density)
-    config = skyjax.SkyConfig(shell_count=12)
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=12)
     sun = skyjax.sun_direction(120.0, 25.0)
     image = skyjax.render_image(atm, sun, config, width=32, height=16, units="absolute")
     rgb = np.asarray(image.radiance) @ skyjax.spectrum_to_linear_srgb_matrix(atm.wavelengths_nm)
@@ -236,7 +236,8 @@ def test_every_method_and_its_options_are_reachable():
 
 def test_float64_of_a_plan_file_is_applied(tmp_path, monkeypatch, capsys):
     plan = tmp_path / "plan.json"
-    plan.write_text(json.dumps({"config": skyjax.SkyConfig(shell_count=4).to_dict(), "dtype": "float64"}))
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=4)
+    plan.write_text(json.dumps({"config": config.to_dict(), "dtype": "float64"}))
     seen = []
     original = skyjax.render_image
 

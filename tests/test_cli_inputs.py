@@ -227,7 +227,7 @@ def _callback_error():
     def radiance(aerosol_density):
         atmosphere = skyjax.Atmosphere.earth(aerosol_density=aerosol_density)
         return skyjax.radiance(atmosphere, skyjax.sun_direction(0.0, 30.0), jnp.array([[0.0, 0.0, 1.0]]),
-                               skyjax.SkyConfig(shell_count=4))
+                               skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=4))
 
     try:
         jax.jit(radiance)(jnp.float32(np.nan))

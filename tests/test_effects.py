@@ -21,7 +21,7 @@ def table_of(atm, config):
 
 jax.config.update("jax_enable_x64", False)  # the library's default precision, float32
 
-SMALL = skyjax.SkyConfig(map_shape=(8, 16), shell_count=12, transmittance_shape=(32, 64))
+SMALL = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), map_shape=(8, 16), shell_count=12, transmittance_shape=(32, 64))
 WAVELENGTHS = (680.0, 550.0, 440.0)
 
 

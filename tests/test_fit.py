@@ -20,7 +20,7 @@ from skyjax._fit import residual_function, solve_body
 from conftest import alien_atmosphere
 from helpers import views_from_zenith_azimuth
 
-CONFIG = skyjax.SkyConfig(map_shape=(8, 16), shell_count=12, transmittance_shape=(32, 64))
+CONFIG = skyjax.SkyConfig(map_shape=(8, 16), shell_count=12, transmittance_shape=(32, 64), scattering=skyjax.SingleScattering())
 SUN = skyjax.sun_direction(150.0, 20.0)
 VIEWS = np.asarray(skyjax.equirectangular_directions(32, 16)[0])  # the whole sphere, 16 x 32
 SKY = VIEWS[..., 2] > 0  # the upper half: what a camera on the ground sees of the sky

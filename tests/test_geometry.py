@@ -127,7 +127,7 @@ def test_empty_and_non_unit_inputs_are_refused_by_name(alien):
 def test_traced_non_unit_sun_is_refused_inside_jit(alien):
     # The same rule holds on traced values: a jitted caller's non-unit sun vector is an error, not
     # a finite wrong radiance.
-    config = skyjax.SkyConfig(shell_count=4, transmittance_shape=(8, 8))
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=4, transmittance_shape=(8, 8))
     render = jax.jit(lambda s: skyjax.radiance(alien, s, jnp.array([0.0, 0.0, 1.0]), config))
     sun = skyjax.sun_direction(0.0, 30.0)
     assert np.all(np.isfinite(np.asarray(render(sun))))

@@ -17,7 +17,7 @@ from helpers import views_from_zenith_azimuth
 HARD_VIEWS = views_from_zenith_azimuth(
     np.array([0.0, 45.0, 89.0, 89.99, 90.0, 90.01, 91.0, 135.0, 180.0])[:, None], np.array([0.0, 90.0, 180.0])[None, :]
 )
-CONFIG = skyjax.SkyConfig(shell_count=16, elevation_range_deg=(-90.0, 90.0))
+CONFIG = skyjax.SkyConfig(shell_count=16, elevation_range_deg=(-90.0, 90.0), scattering=skyjax.SingleScattering())
 
 
 def _total(atmosphere, sun_elevation_deg, altitude):
@@ -81,7 +81,7 @@ def test_float32_agrees_with_float64():
     # Ordinary and low-sun skies over the whole sphere. Tolerance 1e-4 relative (median 1e-5):
     # float32 rounding of the ray distances (1e-7 of 1000 km) and optical depths accumulated over
     # ~80 segments.
-    config = skyjax.SkyConfig(map_shape=(24, 16), elevation_range_deg=(-90, 90))
+    config = skyjax.SkyConfig(map_shape=(24, 16), elevation_range_deg=(-90, 90), scattering=skyjax.SingleScattering())
     results = {}
     for x64 in (False, True):
         with jax.enable_x64(x64):

@@ -28,7 +28,7 @@ def test_sun_disk_carries_the_transmitted_beam():
     # true disk and for one widened to a pixel.
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(0.0, 30.0)
-    config = skyjax.SkyConfig()
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering())
     T = np.asarray(skyjax.sun_transmittance(atm, sun, config))
     for radius in [0.0, 0.02]:
         extent = 1.5 * max(radius, 0.004675)
@@ -54,7 +54,7 @@ def test_sun_disk_carries_the_transmitted_beam():
 def test_map_method_approximates_pixel_method():
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(90.0, 35.0)
-    config = skyjax.SkyConfig(map_shape=(64, 120))
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), map_shape=(64, 120))
     exact = skyjax.render_image(atm, sun, config, projection="fisheye", height=40, method="pixel")
     fast = skyjax.render_image(atm, sun, config, projection="fisheye", height=40, method="map")
     mask = np.asarray(exact.mask)
@@ -78,7 +78,7 @@ def test_zero_sizes_and_absolute_units_without_a_solar_spectrum_are_refused_by_n
     with pytest.raises(ValueError, match="units='absolute' needs the solar irradiance"):
         skyjax.render_batch(infrared, sun[None], width=4, height=2, units="absolute")
     given = skyjax.Atmosphere.earth([3000.0], ozone_du=0.0, solar_irradiance=[0.002])
-    config = skyjax.SkyConfig(shell_count=4, transmittance_shape=(8, 8))
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=4, transmittance_shape=(8, 8))
     view = np.array([0.0, 0.0, 1.0])
     relative = np.asarray(skyjax.radiance(given, sun, view, config))
     absolute = np.asarray(skyjax.radiance(given, sun, view, config, units="absolute"))

@@ -49,7 +49,7 @@ def test_multiple_scattering_grows_as_the_square_of_the_coefficients(x64):
     # In the optically thin limit single scattering is linear in the scattering coefficients and
     # every higher order at least quadratic: doubling them multiplies the excess over single
     # scattering by 4 (to O(tau)); with tau ~ 1e-3 here, within 2 %.
-    ratio = thin_limit_growth(MS, skyjax.SkyConfig())
+    ratio = thin_limit_growth(MS, skyjax.SkyConfig(scattering=skyjax.SingleScattering()))
     np.testing.assert_allclose(ratio, 4.0, rtol=0.02)
 
 
@@ -97,7 +97,7 @@ def test_twilight_multiple_scattering_against_the_monte_carlo():
     views = skyjax.direction(jnp.deg2rad(d["twilight_view_rel_azimuth_deg"]), jnp.deg2rad(d["twilight_view_elevation_deg"]))
     sun = skyjax.sun_direction(0.0, float(d["twilight_sun_elevation_deg"]))
     total = np.asarray(skyjax.radiance(atm, sun, views, MS, altitude_m=10.0))
-    single = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=10.0))
+    single = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(scattering=skyjax.SingleScattering()), altitude_m=10.0))
     above = d["twilight_view_elevation_deg"] >= 1.0
     reference, order1 = d["twilight_radiance_a000"], d["twilight_order1_a000"]
     ratio = np.median(((total - single) / (reference - order1))[above], axis=0)

@@ -119,6 +119,24 @@ def test_radiance_against_disort(x64, streams, median_bound, max_bound):
     assert np.median(errors) < median_bound and errors.max() < max_bound, (np.median(errors), errors.max())
 
 
+def test_the_default_configuration_computes_every_order():
+    # SkyConfig() (and preset "default") is the discrete-ordinate method, not single scattering:
+    # its sky's multiply scattered fraction, 1 - single / total, is the Monte Carlo's (1 - order 1
+    # tally / all orders; sun at 10 deg, black ground, the 57 views x 3 wavelengths), which runs
+    # from 0.03 (toward the sun) to 0.54 (median 0.20). Measured: within 0.0024 (median) and 0.0093
+    # (max) of it; a single-scattering default has 0 and fails by 0.03 to 0.54.
+    assert skyjax.SkyConfig() == skyjax.SkyConfig.preset("default") == DO
+    d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
+    order1 = np.load(os.path.join(DATA, "single_scattering_reference.npz"))["mc_order1"]
+    atm = skyjax.Atmosphere.bruneton2017(d["mc_wavelengths_nm"], ground_albedo=0.0)
+    views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
+    sun = skyjax.sun_direction(0.0, 10.0)
+    total = np.asarray(skyjax.radiance(atm, sun, views, altitude_m=10.0))  # the default configuration
+    single = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig.preset("single"), altitude_m=10.0))
+    fraction, reference = 1.0 - single / total, 1.0 - order1 / d["mc_radiance_a000"]
+    assert np.abs(fraction - reference).max() < 0.015, np.abs(fraction - reference).max()
+
+
 @pytest.mark.parametrize("albedo, key", [(0.0, "a000"), (0.3, "a030")])
 def test_radiance_against_spherical_monte_carlo(albedo, key):
     # Sun at 10 deg, spherical planet, views from the horizon up, float32. Measured: median

@@ -128,7 +128,7 @@ def test_direct_sun_loses_the_ozone_optical_depth(x64, elevation_deg):
 def test_transmittance_gradient_in_the_column_matches_finite_differences(x64):
     atm0 = skyjax.Atmosphere.earth([500.0, 600.0, 700.0])
     sun = skyjax.sun_direction(0.0, 35.0)
-    config = skyjax.SkyConfig(shell_count=16, transmittance_shape=(16, 32))
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=16, transmittance_shape=(16, 32))
 
     def log_t(du):
         return jnp.log(skyjax.sun_transmittance(skyjax.with_ozone_column(atm0, du), sun, config))
@@ -144,7 +144,7 @@ def test_radiance_gradient_in_the_column_under_jit(x64):
     atm0 = alien_atmosphere(wavelengths_nm=[450.0, 600.0, 750.0])
     views = jnp.array([[0.0, 0.0, 1.0], [0.0, 0.8, 0.6]])
     sun = skyjax.sun_direction(180.0, 3.0)
-    config = skyjax.SkyConfig(shell_count=16, transmittance_shape=(16, 32))
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=16, transmittance_shape=(16, 32))
 
     @eqx.filter_jit
     @eqx.debug.assert_max_traces(max_traces=1)
@@ -174,7 +174,7 @@ def test_ozone_keeps_the_twilight_zenith_blue():
     # In daylight (sun at +10 deg) ozone shifts x by only 0.011. (With the isotropic multiple
     # scattering, measured: x 0.315 without and 0.247 with ozone at -4 deg; not run here, for time.)
     wl = np.linspace(380.0, 780.0, 12)
-    config = skyjax.SkyConfig(shell_count=32)
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=32)
     clean = skyjax.Atmosphere.earth(wl, ozone_du=0.0)
     ozone = skyjax.Atmosphere.earth(wl, ozone_du=300.0)
     d65_x = 0.3127

@@ -26,7 +26,7 @@ def test_second_order_matches_the_monte_carlo_order_two_tally(x64):
     views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
     sun = skyjax.sun_direction(0.0, 10.0)
     config = skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=2, n_omega=64, table_shape=(24, 64, 24, 16)))
-    first = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=10.0))
+    first = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(scattering=skyjax.SingleScattering()), altitude_m=10.0))
     both = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=10.0))
     errors = np.abs((both - first) / d["mc_order2_a000"] - 1)
     high = d["mc_view_elevation_deg"] >= 10
@@ -49,7 +49,7 @@ def test_error_falls_with_the_number_of_sampling_directions(x64):
     sun = skyjax.sun_direction(0.0, 30.0)
     views = views_from_zenith_azimuth(np.array([0.0, 30.0, 60.0, 80.0])[:, None], np.array([0.0, 90.0, 180.0])[None, :])
     method = skyjax.ExactOrders(orders=2, table_shape=(8, 16, 8, 8))
-    base = skyjax.SkyConfig(shell_count=16)
+    base = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=16)
     first = np.asarray(skyjax.radiance(atm, sun, views, base))
 
     def second(n):

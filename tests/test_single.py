@@ -15,6 +15,7 @@ from conftest import alien_atmosphere
 from helpers import central_difference, views_from_zenith_azimuth
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "single_scattering_reference.npz")
+SINGLE = skyjax.SkyConfig(scattering=skyjax.SingleScattering())  # 40 shells: "the default configuration" below
 
 
 def _column(h0, H, top):
@@ -32,7 +33,7 @@ def test_optically_thin_limit_zenith(x64):
                            mie_extinction=np.array([2.6e-6, 2.5e-6, 2.4e-6]) * thin)
     h0 = 300.0
     sun = skyjax.sun_direction(30.0, 40.0)
-    L = np.asarray(skyjax.radiance(atm, sun, jnp.array([0.0, 0.0, 1.0]), altitude_m=h0))
+    L = np.asarray(skyjax.radiance(atm, sun, jnp.array([0.0, 0.0, 1.0]), SINGLE, altitude_m=h0))
     nu = float(sun[2])
     top = 80_000.0
     expected = (np.asarray(atm.rayleigh_scattering) * np.asarray(skyjax.rayleigh_phase(nu)) * _column(h0, 11_000.0, top)
@@ -53,7 +54,7 @@ def test_plane_parallel_closed_form_with_attenuation(x64, sun_zenith, view_zenit
                             solar_irradiance=1.0)
     sun = np.array([0.0, np.sin(np.deg2rad(sun_zenith)), np.cos(np.deg2rad(sun_zenith))])
     view = np.array([np.sin(np.deg2rad(view_zenith)), 0.0, np.cos(np.deg2rad(view_zenith))])
-    L = np.asarray(skyjax.radiance(atm, jnp.asarray(sun), jnp.asarray(view), altitude_m=0.0))
+    L = np.asarray(skyjax.radiance(atm, jnp.asarray(sun), jnp.asarray(view), SINGLE, altitude_m=0.0))
     mu_s, mu_v, nu = sun[2], view[2], sun @ view
     tau0 = beta * 8000.0 * (1 - np.exp(-1e5 / 8000.0))
     expected = 3 / (16 * np.pi) * (1 + nu**2) * mu_s / (mu_v - mu_s) * (np.exp(-tau0 / mu_v) - np.exp(-tau0 / mu_s))
@@ -69,10 +70,10 @@ def test_sky_converges_as_shells_are_added(x64):
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(180.0, 8.0)
     views = views_from_zenith_azimuth(np.array([0, 30, 60, 80, 85, 88, 89.5, 90])[:, None], np.array([0, 90, 180])[None, :])
-    reference = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(shell_count=400)))
+    reference = np.asarray(skyjax.radiance(atm, sun, views, SINGLE.replace(shell_count=400)))
     errors = []
     for n in [5, 10, 20, 40, 80, 160]:
-        L = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(shell_count=n)))
+        L = np.asarray(skyjax.radiance(atm, sun, views, SINGLE.replace(shell_count=n)))
         errors.append(np.max(np.abs(L / reference - 1)))
     assert all(b < a for a, b in zip(errors, errors[1:])), errors
     assert errors[-1] < 2e-3 and errors[0] > 5 * errors[-1], errors
@@ -84,8 +85,8 @@ def test_symmetry_about_the_suns_vertical_plane():
     sun = skyjax.sun_direction(sun_az, 25.0)
     zen = np.array([0.0, 20, 50, 75, 89, 90, 95])[:, None]
     offset = np.array([5.0, 30, 90, 150, 175])[None, :]
-    left = skyjax.radiance(atm, sun, views_from_zenith_azimuth(zen, sun_az - offset), skyjax.SkyConfig(elevation_range_deg=(-90, 90)))
-    right = skyjax.radiance(atm, sun, views_from_zenith_azimuth(zen, sun_az + offset), skyjax.SkyConfig(elevation_range_deg=(-90, 90)))
+    left = skyjax.radiance(atm, sun, views_from_zenith_azimuth(zen, sun_az - offset), SINGLE.replace(elevation_range_deg=(-90, 90)))
+    right = skyjax.radiance(atm, sun, views_from_zenith_azimuth(zen, sun_az + offset), SINGLE.replace(elevation_range_deg=(-90, 90)))
     np.testing.assert_allclose(left, right, rtol=2e-5)
 
 
@@ -94,7 +95,7 @@ def test_blue_zenith_and_redder_horizon_at_low_sun():
     atm = skyjax.Atmosphere.earth(wl)
     sun = skyjax.sun_direction(180.0, 4.0)
     views = views_from_zenith_azimuth(np.array([0.0, 89.0]), np.array([180.0, 180.0]))
-    rgb = np.asarray(skyjax.linear_srgb_from_spectrum(skyjax.radiance(atm, sun, views, units="absolute"), wl))
+    rgb = np.asarray(skyjax.linear_srgb_from_spectrum(skyjax.radiance(atm, sun, views, SINGLE, units="absolute"), wl))
     zenith, horizon = rgb
     assert zenith[2] > zenith[1] > zenith[0]  # blue zenith
     assert horizon[0] / horizon[2] > 3 * zenith[0] / zenith[2]  # the horizon toward the sun is far redder
@@ -104,7 +105,7 @@ def test_blue_zenith_and_redder_horizon_at_low_sun():
 def test_sun_below_horizon_gives_dark_shadow_and_finite_sky(x64):
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(90.0, -5.0)
-    config = skyjax.SkyConfig(map_shape=(16, 24))
+    config = SINGLE.replace(map_shape=(16, 24))
     sky = skyjax.sky_map(atm, sun, config)
     L = np.asarray(sky.radiance)
     assert np.all(np.isfinite(L)) and np.all(L >= 0) and L.max() > 0
@@ -129,7 +130,7 @@ def test_sun_below_horizon_gives_dark_shadow_and_finite_sky(x64):
 
 def test_new_sun_or_aerosol_density_does_not_retrace():
     atm = skyjax.Atmosphere.earth()
-    config = skyjax.SkyConfig(map_shape=(8, 12), shell_count=10)
+    config = SINGLE.replace(map_shape=(8, 12), shell_count=10)
     skyjax.sky_map(atm, skyjax.sun_direction(0.0, 30.0), config).radiance.block_until_ready()
     before = eqx.debug.get_num_traces(sky_map_body)
     for elevation, density in [(10.0, 1.0), (-3.0, 2.0), (60.0, 0.0)]:
@@ -143,7 +144,7 @@ def test_new_sun_or_aerosol_density_does_not_retrace():
 def test_radiance_equals_sky_map_on_its_grid():
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(200.0, 15.0)
-    config = skyjax.SkyConfig(map_shape=(9, 16), ray_batch_size=50)  # chunked: 144 rays in 3 chunks
+    config = SINGLE.replace(map_shape=(9, 16), ray_batch_size=50)  # chunked: 144 rays in 3 chunks
     sky = skyjax.sky_map(atm, sun, config)
     views = skyjax.direction(sky.azimuth[None, :], sky.elevation[:, None])
     np.testing.assert_allclose(skyjax.radiance(atm, sun, views, config), sky.radiance, rtol=1e-5, atol=1e-9)
@@ -153,7 +154,7 @@ def test_radiance_equals_sky_map_on_its_grid():
 
 def test_jit_grad_and_vmap(x64):
     atm = skyjax.Atmosphere.earth()
-    config = skyjax.SkyConfig(shell_count=20)
+    config = SINGLE.replace(shell_count=20)
     views = views_from_zenith_azimuth(np.array([0.0, 60.0, 85.0]), np.array([0.0, 90.0, 170.0]))
 
     def total(atm, density, mie_height, sun_el):
@@ -181,12 +182,12 @@ def test_jit_grad_and_vmap(x64):
 def test_altitudes_from_ground_to_space_are_finite():
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(0.0, 20.0)
-    config = skyjax.SkyConfig(map_shape=(16, 8), elevation_range_deg=(-90, 90))
+    config = SINGLE.replace(map_shape=(16, 8), elevation_range_deg=(-90, 90))
     for altitude in [0.0, 8_000.0, 60_000.0, 1_000_000.0]:
         L = np.asarray(skyjax.sky_map(atm, sun, config, altitude_m=altitude).radiance)
         assert np.all(np.isfinite(L)) and np.all(L >= 0)
     # From 1000 km, rays that miss the atmosphere (straight up) see nothing; the limb is bright.
-    up = skyjax.radiance(atm, sun, jnp.array([0.0, 0.0, 1.0]), altitude_m=1e6)
+    up = skyjax.radiance(atm, sun, jnp.array([0.0, 0.0, 1.0]), SINGLE, altitude_m=1e6)
     assert np.all(np.asarray(up) == 0.0)
 
 
@@ -205,7 +206,7 @@ def test_single_scattering_matches_disort_plane_parallel(x64):
         for i, sun_zenith in enumerate(d["sun_zenith_deg"]):
             sun = skyjax.sun_direction(0.0, 90.0 - sun_zenith)
             views = views_from_zenith_azimuth(d["view_zenith_deg"][:, None], d["rel_azimuth_deg"][None, :])
-            L = np.asarray(skyjax.radiance(atm, sun, views, altitude_m=0.0))
+            L = np.asarray(skyjax.radiance(atm, sun, views, SINGLE, altitude_m=0.0))
             errors.append(L / d[f"{name}_radiance_ss"][:, i].transpose(1, 2, 0) - 1)
         errors = np.abs(np.array(errors))
         assert np.median(errors) < 2e-4 and errors.max() < 1.5e-3, (name, np.median(errors), errors.max())
@@ -219,11 +220,11 @@ def test_single_scattering_matches_spherical_monte_carlo(x64):
     atm = skyjax.Atmosphere.bruneton2017(d["mc_wavelengths_nm"])
     sun = skyjax.sun_direction(0.0, 10.0)
     views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
-    L = np.asarray(skyjax.radiance(atm, sun, views, altitude_m=10.0))
+    L = np.asarray(skyjax.radiance(atm, sun, views, SINGLE, altitude_m=10.0))
     errors = np.abs(L / d["mc_order1"] - 1)
     assert np.median(errors) < 1e-3 and errors.max() < 5e-3, (np.median(errors), errors.max())
     # A fine configuration agrees within the Monte Carlo noise (4 sigma, over 171 values).
-    fine = skyjax.SkyConfig(shell_count=300, transmittance_shape=(128, 256), transmittance_steps=256)
+    fine = SINGLE.replace(shell_count=300, transmittance_shape=(128, 256), transmittance_steps=256)
     L = np.asarray(skyjax.radiance(atm, sun, views, fine, altitude_m=10.0))
     z = np.abs(L - d["mc_order1"]) / d["mc_order1_se"]
     assert z.max() < 4.0, z.max()

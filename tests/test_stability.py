@@ -12,7 +12,7 @@ import skyjax
 from helpers import HARD_VIEWS, finite_nonnegative, views_from_zenith_azimuth
 
 VIEWS = HARD_VIEWS
-SMALL = skyjax.SkyConfig(shell_count=12)
+SMALL = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=12)
 _finite_nonnegative = finite_nonnegative
 
 
@@ -51,8 +51,8 @@ def test_extreme_parameters_with_multiple_scattering(change):
         assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g)), (change, elevation)
 
 
-@pytest.mark.parametrize("config", [skyjax.SkyConfig(shell_count=2), skyjax.SkyConfig(shell_count=1000, map_shape=(4, 4)),
-                                    skyjax.SkyConfig(map_shape=(4, 4)), skyjax.SkyConfig(map_shape=(512, 1024), shell_count=8)])
+@pytest.mark.parametrize("config", [SMALL.replace(shell_count=2), SMALL.replace(shell_count=1000, map_shape=(4, 4)),
+                                    SMALL.replace(shell_count=40, map_shape=(4, 4)), SMALL.replace(map_shape=(512, 1024), shell_count=8)])
 def test_tiny_and_huge_configurations(config):
     sky = skyjax.sky_map(skyjax.Atmosphere.earth(), skyjax.sun_direction(0.0, 15.0), config)
     assert sky.radiance.shape[:2] == config.map_shape
@@ -65,13 +65,13 @@ def test_no_seam_across_the_horizon_from_altitude():
     atm = skyjax.Atmosphere.earth()
     elevation = np.deg2rad(np.linspace(-0.3, 0.3, 61))
     views = skyjax.direction(jnp.full(elevation.shape, 1.0), jnp.asarray(elevation))
-    L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 10.0), views, altitude_m=2_000.0))
+    L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 10.0), views, SMALL.replace(shell_count=40), altitude_m=2_000.0))
     assert np.max(np.abs(L[1:] / L[:-1] - 1)) < 0.01
 
 
 def test_no_seam_when_the_viewer_crosses_a_shell():
     # Shells are at fixed altitudes; moving the viewer through one must not jump the radiance.
-    config = skyjax.SkyConfig(shell_count=41, shell_placement="uniform")  # a shell every 1.5 km
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=41, shell_placement="uniform")  # a shell every 1.5 km
     atm = skyjax.Atmosphere.earth()
     views = views_from_zenith_azimuth(np.array([0.0, 60.0, 89.0, 95.0]), np.array([0.0, 90.0, 180.0, 270.0]))
     sun = skyjax.sun_direction(100.0, 20.0)
@@ -96,6 +96,6 @@ def test_random_valid_skies_are_finite_and_non_negative(aerosol, rayleigh_height
                                                         sun_elevation, altitude, shells, placement):
     atm = skyjax.Atmosphere.earth(aerosol_density=aerosol, rayleigh_scale_height_m=rayleigh_height,
                                   mie_scale_height_m=mie_height, mie_g=g, ground_albedo=albedo)
-    config = skyjax.SkyConfig(shell_count=shells, shell_placement=placement)
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=shells, shell_placement=placement)
     L = skyjax.radiance(atm, skyjax.sun_direction(77.0, sun_elevation), VIEWS, config, altitude_m=altitude)
     assert _finite_nonnegative(L)

@@ -10,7 +10,7 @@ import skyjax
 
 from helpers import HARD_VIEWS as VIEWS, finite_nonnegative as _finite_nonnegative, views_from_zenith_azimuth, with_method
 
-SMALL = skyjax.SkyConfig(shell_count=12)
+SMALL = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=12)
 
 SECOND = skyjax.SkyConfig(shell_count=8, scattering=skyjax.ExactOrders(orders=2, n_omega=8, table_shape=(6, 8, 6, 4), shells=6))
 ISOTROPIC = SMALL.replace(scattering=skyjax.IsotropicMultiple(table_shape=(6, 8), directions=8, shells=6))

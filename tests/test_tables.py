@@ -12,7 +12,7 @@ from skyjax._sky import radiance_body, radiance_from_tables_body, sky_tables_bod
 from helpers import views_from_zenith_azimuth
 
 VIEWS = views_from_zenith_azimuth(np.array([0.0, 45.0, 85.0, 100.0])[:, None], np.array([0.0, 90.0, 180.0])[None, :])
-SINGLE = skyjax.SkyConfig(shell_count=12, map_shape=(6, 8))
+SINGLE = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=12, map_shape=(6, 8))
 ISOTROPIC = SINGLE.replace(scattering=skyjax.IsotropicMultiple(table_shape=(8, 8), directions=16, shells=8))
 
 

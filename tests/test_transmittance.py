@@ -41,7 +41,7 @@ def test_vertical_transmittance_from_table(dtype64):
     # x_r = rho / H_horizon put dh = 1.6 km at 33 km altitude, hence 2.7e-3 for H = 11 km.
     with jax.enable_x64(dtype64):
         atm = alien_atmosphere()
-        config = skyjax.SkyConfig()
+        config = skyjax.SkyConfig(scattering=skyjax.SingleScattering())
         table = transmittance_table(atm, config.transmittance_shape, config.transmittance_steps)
         h = jnp.array([0.0, 700.0, 5_000.0, 33_333.0])
         column = np.asarray(lookup_column_to_top(table, atm, h, jnp.ones_like(h)))
@@ -56,7 +56,7 @@ def test_zenith_attenuation_map_closed_form(x64):
     # The attenuation map's last sample on a zenith view is the transmittance to the top.
     atm = alien_atmosphere()
     h0 = 250.0
-    maps = skyjax.scattering_maps(atm, skyjax.sun_direction(0, 45), skyjax.SkyConfig(), altitude_m=h0,
+    maps = skyjax.scattering_maps(atm, skyjax.sun_direction(0, 45), skyjax.SkyConfig(scattering=skyjax.SingleScattering()), altitude_m=h0,
                                   view_directions=jnp.array([0.0, 0.0, 1.0]))
     top = 80_000.0
     tau = (np.asarray(atm.rayleigh_scattering) * _vertical_column(h0, 11_000.0, top)
@@ -79,7 +79,7 @@ def test_table_lookup_matches_direct_integration(x64, jit):
     # Includes the top row and the upward rays there (mu = 1 at the top must give a zero column).
     # Bruneton's atmosphere (no ozone) for the exponential species; the ozone tent separately below.
     atm = skyjax.Atmosphere.bruneton2017(bottom_radius_m=1e9, top_radius_m=1e9 + 1e5)
-    config = skyjax.SkyConfig()
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering())
     rng = np.random.default_rng(0)
     h = np.concatenate([rng.uniform(0, 1e5, 200), [1e5, 1e5, 99_999.0]])
     mu = np.concatenate([rng.uniform(0.05, 1, 200), [1.0, 0.5, 0.8]])
