@@ -29,10 +29,17 @@ import jax.numpy as jnp
 from ._atmosphere import Atmosphere
 from ._checks import check_integer, checked_distances, checked_views
 from ._config import SkyConfig
+from ._methods import IsotropicMultiple
 from ._gather import single_scattering_segments
 from ._integrator import integrate_samples, sun_zenith_cosines
 from ._rays import segment_samples
 from ._sky import check_inputs, sky_tables_pure, to_units
+
+# The default configuration of the aerial perspective: the most complete method it computes (the
+# isotropic multiple scattering on top of the exact single scattering). SkyConfig()'s own method,
+# DiscreteOrdinates, has no source along a path that ends at a scene point, and single scattering
+# alone leaves the haze 20-45 % too dark where multiple scattering matters.
+AERIAL_CONFIG = SkyConfig(scattering=IsotropicMultiple())
 
 
 class AerialPerspective(eqx.Module):
@@ -106,7 +113,7 @@ def aerial_perspective(
     sun_direction,
     view_directions,
     distances_m,
-    config: SkyConfig = SkyConfig(),
+    config: SkyConfig = AERIAL_CONFIG,
     *,
     altitude_m=10.0,
     units="relative",
@@ -123,8 +130,10 @@ def aerial_perspective(
             (the ground or the top of the atmosphere) stop there, so ``inf`` gives the whole ray.
             A renderer's z-depth is not this distance: divide it by the cosine of the angle
             between the ray and the optical axis.
-        config: resolutions and method (static). ``IsotropicMultiple()`` adds the isotropic
-            multiple-scattering source; ``ExactOrders`` is refused.
+        config: resolutions and method (static); default ``SkyConfig(scattering=IsotropicMultiple())``,
+            the exact single scattering plus the isotropic multiple-scattering source.
+            ``SingleScattering()`` leaves the latter out; ``ExactOrders`` and ``DiscreteOrdinates``
+            (``SkyConfig()``'s method) are refused.
         altitude_m: camera altitude [m], >= 0.
         units: ``"relative"`` or ``"absolute"`` (the in-scattered radiance; as :func:`skyjax.radiance`).
         samples: uniform quadrature segments over ``[0, d]`` added to the shell crossings (static).
@@ -149,7 +158,7 @@ def haze_image(
     view_directions,
     atmosphere: Atmosphere,
     sun_direction,
-    config: SkyConfig = SkyConfig(),
+    config: SkyConfig = AERIAL_CONFIG,
     *,
     altitude_m=10.0,
     units="relative",
@@ -162,7 +171,7 @@ def haze_image(
     a sunlit Lambertian surface), at the wavelengths of ``atmosphere``; ``depth_m [...]`` the
     distance along each pixel's ray ``view_directions [..., 3]``. Sky pixels take ``inf`` and an
     image radiance of 0 (or the light from beyond the atmosphere): they then show the sky's single
-    (plus isotropic multiple) scattering. See :func:`aerial_perspective`.
+    (plus isotropic multiple) scattering. See :func:`aerial_perspective` (and its default ``config``).
     """
     image = jnp.asarray(image_radiance, dtype=jnp.result_type(float))
     if image.ndim < 1 or image.shape[-1] != atmosphere.num_wavelengths:

@@ -46,7 +46,9 @@ Rules (``tol`` the relative tolerance, ``e_min`` the lowest sun elevation):
   ground only reflects into the sky through orders >= 2; single scattering has a black ground).
 - ``sun_disk``, ``limb_darkening``: kept for images and aerial perspective with the sun in view;
   dropped otherwise (irradiance takes the direct beam from :func:`skyjax.sun_transmittance`).
-- ``aerial_perspective``: kept only for ``output="aerial_perspective"``.
+- ``aerial_perspective``: kept only for ``output="aerial_perspective"``; the method is then one
+  :func:`skyjax.aerial_perspective` computes: a base method it refuses (``DiscreteOrdinates``, the
+  default's, or ``ExactOrders``) becomes ``IsotropicMultiple()`` while multiple scattering is kept.
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ import numpy as np
 
 from ._atmosphere import RGB_WAVELENGTHS_NM
 from ._config import EFFECTS, SkyConfig
+from ._methods import IsotropicMultiple
 from ._ozone import DOBSON_UNIT_PER_M2, OZONE_CROSS_SECTION_RANGE_NM, STANDARD_OZONE_COLUMN_DU, ozone_cross_section
 
 OUTPUTS = ("sky_image", "irradiance", "aerial_perspective")
@@ -190,7 +193,8 @@ def order_ratio(scene: Scene) -> float:
 
 def explain_choice(scene: Scene, tolerance: float = 0.01, base: SkyConfig = SkyConfig()) -> dict:
     """Each effect of ``EFFECTS`` -> ``(kept, reason)`` for ``scene`` at relative ``tolerance``,
-    plus ``"orders"`` -> the orders kept (see :func:`choose_config`)."""
+    plus ``"orders"`` -> the orders kept and ``"method"`` -> the scattering method chosen (see
+    :func:`choose_config`)."""
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a skyjax.Scene, got {type(scene).__name__}")
     if not isinstance(base, SkyConfig):
@@ -228,13 +232,21 @@ def explain_choice(scene: Scene, tolerance: float = 0.01, base: SkyConfig = SkyC
     out["sun_disk"] = (disk, f"output {scene.output!r}, sun in view: {scene.sun_in_view}")
     out["limb_darkening"] = out["sun_disk"]
     out["aerial_perspective"] = (scene.output == "aerial_perspective", f"output {scene.output!r}")
+    method = base.scattering.truncated(orders)
+    if out["aerial_perspective"][0] and method.supports_aerial_perspective() is not None:
+        method = IsotropicMultiple()
+        out["multiple"] = (out["multiple"][0], f"{out['multiple'][1]}; IsotropicMultiple() in place of "
+                           f"{type(base.scattering).__name__}, which aerial_perspective does not compute")
+    out["method"] = method
     return out
 
 
 def choose_config(scene: Scene, tolerance: float = 0.01, base: SkyConfig = SkyConfig()) -> SkyConfig:
     """``base`` with only the effects ``scene`` calls for at relative ``tolerance`` (module
     docstring; :func:`explain_choice` gives the reasons). Effects already off in ``base`` stay off;
-    exact orders may be lowered, and a multiple-scattering treatment dropped."""
+    exact orders may be lowered, and a multiple-scattering treatment dropped. The default ``base``
+    is ``SkyConfig()`` (discrete ordinates: every order), whose method stays while the scene needs
+    multiple scattering."""
     choice = explain_choice(scene, tolerance, base)
     effects = frozenset(e for e in EFFECTS if choice[e][0] and e in base.effects)
-    return base.replace(effects=effects, scattering=base.scattering.truncated(choice["orders"]))
+    return base.replace(effects=effects, scattering=choice["method"])

@@ -1,6 +1,7 @@
 """Aerial perspective: limits (zero distance, the whole ray), the horizontal-path closed form,
 additivity along a ray, monotonicity, gradients, hazing an image, refused input."""
 
+import inspect
 import math
 
 import equinox as eqx
@@ -205,3 +206,9 @@ def test_haze_image_and_refused_input():
         skyjax.aerial_perspective(atm, sun, views, depth, CONFIG, samples=0)
     with pytest.raises(NotImplementedError, match=r"ExactOrders\(orders=2\) is refused"):
         skyjax.aerial_perspective(atm, sun, views, depth, CONFIG.replace(scattering=skyjax.ExactOrders(orders=2)))
+    # SkyConfig()'s method, DiscreteOrdinates, has no source along a path ending at a scene point:
+    # refused by name; the aerial perspective's own default is the isotropic multiple scattering.
+    with pytest.raises(NotImplementedError, match="DiscreteOrdinates is refused"):
+        skyjax.aerial_perspective(atm, sun, views, depth, skyjax.SkyConfig())
+    for function in (skyjax.aerial_perspective, skyjax.haze_image):
+        assert inspect.signature(function).parameters["config"].default.scattering == skyjax.IsotropicMultiple()

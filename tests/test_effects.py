@@ -5,6 +5,7 @@ resolution, so the resolution's own error cancels. The ozone effect's physics (t
 stays blue) is tested in tests/test_ozone.py; here its removal is tested.
 """
 
+import dataclasses
 import functools
 
 import jax
@@ -118,6 +119,20 @@ def test_needed_effects_are_never_dropped(aerosol, elevations, output):
         assert ("sun_disk" in chosen.effects) == (output != "irradiance")
     no_sun = skyjax.choose_config(skyjax.Scene(sun_in_view=False))
     assert not {"sun_disk", "limb_darkening"} & no_sun.effects
+
+
+def test_the_default_base_keeps_its_method_or_one_the_output_computes():
+    # choose_config's default base is SkyConfig() (discrete ordinates): kept while the scene needs
+    # multiple scattering; for the aerial perspective, which it does not compute, the isotropic
+    # table takes its place (and explain_choice says so); without multiple scattering, single.
+    scene = skyjax.Scene(sun_elevation_deg_range=(5.0, 30.0))
+    assert skyjax.choose_config(scene).scattering == skyjax.DiscreteOrdinates()
+    aerial = dataclasses.replace(scene, output="aerial_perspective")
+    assert skyjax.choose_config(aerial).scattering == skyjax.IsotropicMultiple()
+    assert "IsotropicMultiple() in place of DiscreteOrdinates" in skyjax.explain_choice(aerial)["multiple"][1]
+    thin = skyjax.Scene(sun_elevation_deg_range=(30.0, 60.0), wavelengths_nm=(2000.0,), aerosol_density_range=(0.0, 0.0),
+                        ground_albedo_max=0.0)
+    assert skyjax.choose_config(thin, 0.05).scattering == skyjax.SingleScattering()
 
 
 def test_thinner_skies_keep_fewer_orders():
