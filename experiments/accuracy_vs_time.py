@@ -84,7 +84,7 @@ def candidates(quick=False):
     for placement in ("quadratic", "uniform"):
         for n in shells:
             out.append((f"single, {n} shells {placement}", "single",
-                        skyjax.SkyConfig(shell_count=n, shell_placement=placement)))
+                        skyjax.SkyConfig(shell_count=n, shell_placement=placement, scattering=skyjax.SingleScattering())))
     for placement in ("quadratic", "uniform"):
         for n in shells:
             out.append((f"isotropic, {n} shells {placement}", "isotropic",
@@ -104,7 +104,7 @@ def candidates(quick=False):
         out.append((f"orders 3, n_omega {n}", "orders 3", exact(3, n)))
     out.append(("orders 5, n_omega 15", "orders 5", exact(5, 15)))
     # Order 1 at 100 shells: the first order the paper's shell study subtracts.
-    out.append(("single, 100 shells quadratic", "single", skyjax.SkyConfig(shell_count=100)))
+    out.append(("single, 100 shells quadratic", "single", skyjax.SkyConfig(shell_count=100, scattering=skyjax.SingleScattering())))
     return out
 
 

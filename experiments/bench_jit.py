@@ -33,7 +33,7 @@ import skyjax  # noqa: E402
 from skyjax._sky import sky_map_body  # noqa: E402
 
 RESULTS = os.path.join(os.path.dirname(__file__), "results", "bench_jit.json")
-SEED = skyjax.SkyConfig()  # 32 x 60, 40 shells
+SEED = skyjax.SkyConfig(scattering=skyjax.SingleScattering())  # 32 x 60, 40 shells: the seed workload's order 1
 
 
 def _forward(config, atmosphere):

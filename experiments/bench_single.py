@@ -28,7 +28,7 @@ RESULTS = os.path.join(os.path.dirname(__file__), "results", "bench_single.json"
 
 def main(repeats: int = 30) -> dict:
     atmosphere = skyjax.Atmosphere.earth()
-    config = skyjax.SkyConfig()  # 32 x 60, 40 shells, table 64 x 256, 128 steps
+    config = skyjax.SkyConfig(scattering=skyjax.SingleScattering())  # 32 x 60, 40 shells, table 64 x 256, 128 steps
     altitude = jnp.asarray(10.0)
     rows = []
     for elevation in (10.0, 60.0):

@@ -110,7 +110,7 @@ PARAMETERS = (
     ("imaginary_index", 1e-4, 0.1, 0.01),
 )
 CONFIG_DO = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates())
-CONFIG_SS = skyjax.SkyConfig()
+CONFIG_SS = skyjax.SkyConfig(scattering=skyjax.SingleScattering())
 
 
 # ---------------------------------------------------------------------------------------------

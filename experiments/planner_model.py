@@ -72,8 +72,9 @@ TIMING_WAVELENGTH_COUNTS = (1, 3, 8)
 # (name, SkyConfig changes, dtype). Ordered roughly by cost. The changes are in the flat layout of
 # the former SkyConfig fields (orders, n_omega, multiple_scattering, ...): the model stores them so
 # (each candidate's "changes") and skyjax._plan.candidate_config reads them with SkyConfig.from_dict,
-# which maps them onto the scattering method (ExactOrders, IsotropicMultiple) without a warning;
-# candidate_config below builds the configurations the same way.
+# which maps them onto the scattering method (ExactOrders, IsotropicMultiple) without a warning, and
+# reads the changes that name no method ("single, ...") as SingleScattering(), whatever
+# SkyConfig()'s default; candidate_config below builds the configurations the same way.
 CANDIDATES = [
     ("single, 10 shells uniform", dict(shell_count=10, shell_placement="uniform"), "float32"),
     ("single, 40 shells", dict(shell_count=40), "float32"),

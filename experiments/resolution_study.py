@@ -158,7 +158,7 @@ def wavelength_count(rounds):
 def dtype_axis(rounds):
     out = []
     for name, config in (("fast (isotropic, 10 shells)", skyjax.SkyConfig.preset("fast")),
-                         ("isotropic, 40 shells", BASE), ("single, 40 shells", skyjax.SkyConfig())):
+                         ("isotropic, 40 shells", BASE), ("single, 40 shells", skyjax.SkyConfig(scattering=skyjax.SingleScattering()))):
         atm32 = skyjax.Atmosphere.bruneton2017()
         fn32 = views_radiance(config)
         v32 = np.asarray(jax.jit(fn32)(atm32, SUN))

@@ -38,9 +38,11 @@ import skyjax  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results")
+# Single scattering: "default" at SkyConfig()'s resolution (40 shells, 64 x 128 table), "fine" finer.
+SINGLE = skyjax.SkyConfig(scattering=skyjax.SingleScattering())
 CONFIGS = {
-    "default": skyjax.SkyConfig(),
-    "fine": skyjax.SkyConfig(shell_count=300, transmittance_shape=(128, 256), transmittance_steps=256),
+    "default": SINGLE,
+    "fine": SINGLE.replace(shell_count=300, transmittance_shape=(128, 256), transmittance_steps=256),
 }
 
 
@@ -105,7 +107,7 @@ def multiple(reference):
         for i, sz in enumerate(d["sun_zenith_deg"]):
             sun = skyjax.sun_direction(0.0, 90.0 - sz)
             L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=0.0))
-            single = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=0.0))
+            single = np.asarray(skyjax.radiance(atm, sun, views, SINGLE, altitude_m=0.0))
             ref = d["radiance"][:, i].transpose(1, 2, 0)
             out[f"disort_{name}_sun_zenith_{sz:g}"] = {**_stats(L / ref - 1), "single_scattering_only": _stats(single / ref - 1)}
     m, sun, views = _mc_case(reference)
@@ -125,7 +127,7 @@ def second_order(reference):
     m, sun, views = _mc_case(reference)
     atm = skyjax.Atmosphere.bruneton2017(m["wavelengths_nm"], ground_albedo=0.0)
     altitude = float(m["viewer_altitude_m"])
-    first = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=altitude))
+    first = np.asarray(skyjax.radiance(atm, sun, views, SINGLE, altitude_m=altitude))
     high = m["view_elevation_deg"] >= 10
     out = {}
     default_shape = skyjax.ExactOrders().table_shape
