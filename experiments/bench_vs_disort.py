@@ -10,8 +10,9 @@ One "sky" is one sun zenith, every view, 3 wavelengths.
   wavelength (DISORT's user angles), layers per stream count from ``DISORT_LAYERS`` (few enough to
   be fast, enough that the error is the streams', as ``python experiments/_disort.py`` measures).
   Its "compile" is the set-up of the Disort objects.
-- skyjax (float32, the default) for each ``(label, SkyConfig)`` of ``CONFIGS``: the plane-parallel
-  limit (planet radius 1e10 m, top 1e10 + 1e5 m), viewer at altitude 0, sun at azimuth 0, views
+- skyjax (float32, the default) for each ``(label, SkyConfig)`` of ``CONFIGS`` (``SkyConfig()``,
+  the first, and the preset ``fast`` among them): the plane-parallel limit (planet radius 1e10 m,
+  top 1e10 + 1e5 m), viewer at altitude 0, sun at azimuth 0, views
   ``direction(relative azimuth, 90 deg - view zenith)``. ``skyjax.radiance`` is diffuse only (the
   direct beam is ``sun_transmittance``, apart), as DISORT's intensities are. Its compile time is
   the first call's time less the steady median.
@@ -22,11 +23,17 @@ over repeats. The machine is shared: ratios within one run hold, absolute times 
 Errors: median / p95 / max of the relative error against the 96-stream DISORT reference over all
 skies, views and wavelengths above. Also the gradient of ``sum(radiance)`` with respect to the
 whole Atmosphere (``eqx.filter_grad``) for the DiscreteOrdinates configurations, as a ratio to
-their forward time (interleaved, one sky: sun zenith 30, Rayleigh + aerosol).
+their forward time (interleaved, one sky: sun zenith 30, Rayleigh + aerosol). And, for each skyjax
+configuration, what DISORT's plane-parallel skies cannot show: its error against the spherical
+Monte Carlo of ``../shared/reference/montecarlo/`` (sun at 10 degrees, viewer at 10 m, 57 views
+from the horizon up, 3 wavelengths; black ground and albedo 0.3; its 1-sigma 0.1-0.3 %) and in
+twilight (Rayleigh only, the sun 3 degrees below the horizon, the views from 1 degree up).
 
-    python experiments/bench_vs_disort.py [--quick] [--repeats 5] [--out FILE] [--reference DIR]
+    python experiments/bench_vs_disort.py [--quick] [--candidates] [--repeats 5] [--out FILE] [--reference DIR]
 
-``--quick``: 2 repeats, DISORT-32 left out, one gradient repeat instead of 2 (a smoke run). Writes
+``--quick``: 2 repeats, DISORT-32 left out, one gradient repeat instead of 2 (a smoke run).
+``--candidates``: the configurations ``FAST_CANDIDATES`` measured for the ``fast`` preset in place
+of ``CONFIGS`` (no gradients; default output ``bench_vs_disort_candidates.json``). Writes
 experiments/results/bench_vs_disort.json (atomically) and prints a markdown table.
 """
 
@@ -56,11 +63,32 @@ DEFAULT_OUT = os.path.join(ROOT, "experiments", "results", "bench_vs_disort.json
 DEFAULT_REFERENCE = os.path.join(ROOT, "..", "shared", "reference")
 
 CONFIGS = [
-    ("DiscreteOrdinates()", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates())),
+    ("DiscreteOrdinates()", skyjax.SkyConfig()),
     ("DiscreteOrdinates(streams=16)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=16))),
     ("DiscreteOrdinates(view_grid=None)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(view_grid=None))),
-    ("fast", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
+    ("preset fast", skyjax.SkyConfig.preset("fast")),
+    ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
 ]
+# The configurations tried for SkyConfig.preset("fast") (its docstring has what they reached), with
+# SkyConfig() and the exact single scattering at the same resolution: the floor of their time.
+_FAST = dict(shell_count=10, transmittance_shape=(32, 64))
+FAST_CANDIDATES = [
+    ("DiscreteOrdinates()", skyjax.SkyConfig()),
+    ("streams 4, layers 16, sun rows 16, grid 16 x 13", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=4, layers=16, sun_rows=16, view_grid=(16, 13)), **_FAST)),
+    ("streams 6, layers 16, sun rows 16, grid 16 x 13", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=6, layers=16, sun_rows=16, view_grid=(16, 13)), **_FAST)),
+    ("streams 6, layers 16, sun rows 16, modes 4, grid 12 x 9", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=6, layers=16, sun_rows=16, modes=4, view_grid=(12, 9)), **_FAST)),
+    ("streams 8, layers 16, sun rows 16, modes 4, grid 16 x 13 (preset fast)", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(16, 13)), **_FAST)),
+    ("streams 8, layers 16, sun rows 16, grid 16 x 13", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=8, layers=16, sun_rows=16, view_grid=(16, 13)), **_FAST)),
+    ("SingleScattering(), 10 shells", skyjax.SkyConfig(scattering=skyjax.SingleScattering(), **_FAST)),
+    ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
+]
+MONTE_CARLO_FILE = ("montecarlo", "mc_b_rayleigh_mie_top6420km_h10m_sun+10.npz")
+TWILIGHT_FILE = ("montecarlo", "mc_a_rayleigh_top6420km_h10m_sun-3.npz")  # Rayleigh only, sun 3 deg below the horizon
 # DISORT's layers per stream count. `python experiments/_disort.py` (12, 25, 50, 100, 200 layers):
 # with 4 and 8 streams the median error is unchanged to 4 digits from 12 layers on and the max within
 # 0.4 % of its 200-layer value; with 16 streams the max is within 1.5 % at 12 layers, 0.2 % at 25;
@@ -138,28 +166,59 @@ def gradient_timing(solver, repeats):
     return out
 
 
+def montecarlo_errors(config, reference_dir):
+    """Relative error statistics of ``config`` against the spherical Monte Carlo, black ground and
+    albedo 0.3: keys ``a000``, ``a030`` (sun at 10 degrees, every view) and ``twilight_a000``,
+    ``twilight_a030`` (Rayleigh only, sun 3 degrees below the horizon, views from 1 degree up, as
+    tests/test_ordinates.py)."""
+    out = {}
+    for prefix, parts, aerosol in (("", MONTE_CARLO_FILE, 1.0), ("twilight_", TWILIGHT_FILE, 0.0)):
+        m = np.load(os.path.join(reference_dir, *parts))
+        views = skyjax.direction(jnp.deg2rad(m["view_rel_azimuth_deg"]), jnp.deg2rad(m["view_elevation_deg"]))
+        sun = skyjax.sun_direction(0.0, float(m["sun_elevation_deg"]))
+        kept = m["view_elevation_deg"] >= (1.0 if prefix else -90.0)
+        for key, albedo in (("a000", 0.0), ("a030", 0.3)):
+            atm = skyjax.Atmosphere.bruneton2017(m["wavelengths_nm"], aerosol_density=aerosol, ground_albedo=albedo)
+            L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=float(m["viewer_altitude_m"])))
+            out[prefix + key] = relative_error_stats((L / m[f"radiance_{key}"] - 1.0)[kept])
+    return out
+
+
 def table(rows):
-    lines = ["| solver | compile / set-up s | steady min / median s per sky | error median / p95 / max % |",
-             "|---|---|---|---|"]
+    lines = ["| solver | compile / set-up s | steady min / median s per sky | error median / p95 / max % | "
+             "Monte Carlo median / p95 %, albedo 0 · 0.3 | twilight |", "|---|---|---|---|---|---|"]
     for r in rows:
         e = r["error"]
+        mc = r.get("montecarlo")
+
+        def stats(keys):
+            return "" if mc is None else " · ".join(f"{100 * mc[k]['median']:.2g} / {100 * mc[k]['p95']:.2g}" for k in keys)
+
         lines.append(f"| {r['solver']} | {r['compile_s']:.2f} | {r['steady_min_s']:.3f} / {r['steady_median_s']:.3f} | "
-                     f"{100 * e['median']:.3g} / {100 * e['p95']:.3g} / {100 * e['max']:.3g} |")
+                     f"{100 * e['median']:.3g} / {100 * e['p95']:.3g} / {100 * e['max']:.3g} | {stats(('a000', 'a030'))} | "
+                     f"{stats(('twilight_a000', 'twilight_a030'))} |")
     return "\n".join(lines)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="2 repeats, no DISORT-32, one gradient repeat")
+    parser.add_argument("--candidates", action="store_true", help="the fast preset's candidate configurations, no gradients")
     parser.add_argument("--repeats", type=int, default=None, help="interleaved repeats (default 5; --quick 2)")
-    parser.add_argument("--out", default=DEFAULT_OUT)
+    parser.add_argument("--out", default=None, help="default experiments/results/bench_vs_disort.json (--candidates: "
+                                                    "bench_vs_disort_candidates.json)")
     parser.add_argument("--reference", default=DEFAULT_REFERENCE, help="folder holding disort/ (default ../shared/reference)")
     args = parser.parse_args(argv)
     repeats = args.repeats if args.repeats is not None else (2 if args.quick else 5)
+    if args.out is None:
+        args.out = DEFAULT_OUT.replace(".json", "_candidates.json") if args.candidates else DEFAULT_OUT
     if repeats < 1:
         parser.error(f"--repeats must be >= 1, got {repeats}")
     if not os.path.isfile(os.path.join(args.reference, "disort", "rayleigh.npz")):
         parser.error(f"--reference: no disort/rayleigh.npz under {args.reference}")
+    for parts in (MONTE_CARLO_FILE, TWILIGHT_FILE):
+        if not os.path.isfile(os.path.join(args.reference, *parts)):
+            parser.error(f"--reference: no {'/'.join(parts)} under {args.reference}")
     out_dir = os.path.dirname(os.path.abspath(args.out))
     if os.path.exists(out_dir) and not os.access(out_dir, os.W_OK):
         parser.error(f"--out: folder {out_dir} is not writable")
@@ -179,10 +238,10 @@ def main(argv=None):
     vzr, azr = np.deg2rad(vz)[:, None], np.deg2rad(az)[None, :]
     views = skyjax.direction(jnp.asarray(azr + 0 * vzr), jnp.asarray(np.pi / 2 - vzr + 0 * azr))
     solvers = [DisortSolver(n, vz, az, wl) for n in streams_list]
-    solvers += [SkyjaxSolver(label, config, atmospheres, views) for label, config in CONFIGS]
+    solvers += [SkyjaxSolver(label, config, atmospheres, views) for label, config in (FAST_CANDIDATES if args.candidates else CONFIGS)]
 
     # First calls (compile) and the errors, one solver at a time.
-    errors, sun_pixel = {}, {}
+    errors, sun_pixel, montecarlo = {}, {}, {}
     for solver in solvers:
         t0 = time.perf_counter()
         rel = [solver(name, s) / reference[(name, s)] - 1.0 for name, s in skies]
@@ -193,6 +252,10 @@ def main(argv=None):
         e = errors[solver.label]
         print(f"{solver.label}: first pass {time.perf_counter() - t0:.1f} s; error median {100 * e['median']:.4f} % "
               f"p95 {100 * e['p95']:.4f} % max {100 * e['max']:.4f} %", flush=True)
+        if isinstance(solver, SkyjaxSolver):
+            mc = montecarlo[solver.label] = montecarlo_errors(solver.config, args.reference)
+            print(f"{solver.label}: Monte Carlo median / p95 / max " + ", ".join(
+                f"{k} {100 * v['median']:.2f} / {100 * v['p95']:.2f} / {100 * v['max']:.2f} %" for k, v in mc.items()), flush=True)
 
     samples = {s.label: [] for s in solvers}
     for rep in range(repeats):
@@ -212,7 +275,7 @@ def main(argv=None):
             row.update(kind="disort", streams=solver.streams, layers=solver.layers, nmom=solver.nmom, compile_s=solver.setup_s)
         else:
             row.update(kind="skyjax", config=solver.config.to_dict(), first_call_s=solver.first_call_s,
-                       compile_s=max(solver.first_call_s - row["steady_median_s"], 0.0))
+                       compile_s=max(solver.first_call_s - row["steady_median_s"], 0.0), montecarlo=montecarlo[solver.label])
         rows.append(row)
 
     payload = {
@@ -224,6 +287,7 @@ def main(argv=None):
                   "view_zenith_deg": [float(vz[0]), float(vz[-1]), len(vz)], "rel_azimuth_deg": [float(az[0]), float(az[-1]), len(az)]},
         "repeats": repeats,
         "quick": args.quick,
+        "candidates": args.candidates,
         "disort_layers": {str(k): v for k, v in DISORT_LAYERS.items()},
         "rows": rows,
         "gradient": {},
@@ -234,7 +298,7 @@ def main(argv=None):
     print(table(rows), flush=True)
 
     for solver in solvers:
-        if isinstance(solver, SkyjaxSolver) and isinstance(solver.config.scattering, skyjax.DiscreteOrdinates):
+        if isinstance(solver, SkyjaxSolver) and isinstance(solver.config.scattering, skyjax.DiscreteOrdinates) and not args.candidates:
             g = payload["gradient"][solver.label] = gradient_timing(solver, 1 if args.quick else 2)
             print(f"{solver.label}: gradient / forward {g['ratio_median']:.2f} (median; min {g['ratio_min']:.2f}), "
                   f"first gradient call {g['first_call_s']:.1f} s, finite {g['finite']}", flush=True)
