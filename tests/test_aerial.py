@@ -1,6 +1,7 @@
 """Aerial perspective: limits (zero distance, the whole ray), the horizontal-path closed form,
 additivity along a ray, monotonicity, gradients, hazing an image, refused input."""
 
+import inspect
 import math
 
 import equinox as eqx
@@ -14,7 +15,7 @@ import skyjax
 from conftest import alien_atmosphere
 from helpers import central_difference, views_from_zenith_azimuth
 
-CONFIG = skyjax.SkyConfig(shell_count=16, transmittance_shape=(32, 64))
+CONFIG = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=16, transmittance_shape=(32, 64))
 # Up, toward the sun, away from it, near and below the horizon (the last two reach the ground).
 VIEWS = views_from_zenith_azimuth(np.array([0.0, 60.0, 45.0, 89.0, 95.0, 120.0]), np.array([0.0, 170.0, 0.0, 200.0, 30.0, 250.0]))
 
@@ -205,3 +206,9 @@ def test_haze_image_and_refused_input():
         skyjax.aerial_perspective(atm, sun, views, depth, CONFIG, samples=0)
     with pytest.raises(NotImplementedError, match=r"ExactOrders\(orders=2\) is refused"):
         skyjax.aerial_perspective(atm, sun, views, depth, CONFIG.replace(scattering=skyjax.ExactOrders(orders=2)))
+    # SkyConfig()'s method, DiscreteOrdinates, has no source along a path ending at a scene point:
+    # refused by name; the aerial perspective's own default is the isotropic multiple scattering.
+    with pytest.raises(NotImplementedError, match="DiscreteOrdinates is refused"):
+        skyjax.aerial_perspective(atm, sun, views, depth, skyjax.SkyConfig())
+    for function in (skyjax.aerial_perspective, skyjax.haze_image):
+        assert inspect.signature(function).parameters["config"].default.scattering == skyjax.IsotropicMultiple()
