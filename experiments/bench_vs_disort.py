@@ -66,6 +66,9 @@ CONFIGS = [
     ("DiscreteOrdinates()", skyjax.SkyConfig()),
     ("DiscreteOrdinates(streams=16)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=16))),
     ("DiscreteOrdinates(single_on_grid=True)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True))),
+    ("DiscreteOrdinates(layers=16, sun_rows=16, view_grid=(16, 13), single_on_grid=True), 10 shells", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(layers=16, sun_rows=16, view_grid=(16, 13), single_on_grid=True),
+        shell_count=10, transmittance_shape=(32, 64))),
     ("DiscreteOrdinates(view_grid=None)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(view_grid=None))),
     ("preset fast", skyjax.SkyConfig.preset("fast")),
     ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
@@ -81,10 +84,16 @@ FAST_CANDIDATES = [
         scattering=skyjax.DiscreteOrdinates(streams=6, layers=16, sun_rows=16, view_grid=(16, 13)), **_FAST)),
     ("streams 6, layers 16, sun rows 16, modes 4, grid 12 x 9", skyjax.SkyConfig(
         scattering=skyjax.DiscreteOrdinates(streams=6, layers=16, sun_rows=16, modes=4, view_grid=(12, 9)), **_FAST)),
-    ("streams 8, layers 16, sun rows 16, modes 4, grid 16 x 13 (preset fast)", skyjax.SkyConfig(
+    ("streams 8, layers 16, sun rows 16, modes 4, grid 16 x 13", skyjax.SkyConfig(
         scattering=skyjax.DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(16, 13)), **_FAST)),
     ("streams 8, layers 16, sun rows 16, grid 16 x 13", skyjax.SkyConfig(
         scattering=skyjax.DiscreteOrdinates(streams=8, layers=16, sun_rows=16, view_grid=(16, 13)), **_FAST)),
+    ("streams 8, layers 16, sun rows 16, modes 4, grid 16 x 13, single on grid (preset fast)", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(16, 13), single_on_grid=True),
+        **_FAST)),
+    ("streams 8, layers 16, sun rows 16, modes 4, grid 24 x 19, single on grid", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(24, 19), single_on_grid=True),
+        **_FAST)),
     ("SingleScattering(), 10 shells", skyjax.SkyConfig(scattering=skyjax.SingleScattering(), **_FAST)),
     ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
 ]
@@ -169,19 +178,22 @@ def gradient_timing(solver, repeats):
 
 def montecarlo_errors(config, reference_dir):
     """Relative error statistics of ``config`` against the spherical Monte Carlo, black ground and
-    albedo 0.3: keys ``a000``, ``a030`` (sun at 10 degrees, every view) and ``twilight_a000``,
-    ``twilight_a030`` (Rayleigh only, sun 3 degrees below the horizon, views from 1 degree up, as
+    albedo 0.3: keys ``a000``, ``a030`` (sun at 10 degrees, views from 1 degree up), ``a000_horizon``,
+    ``a030_horizon`` (the same, views at elevation 0) and ``twilight_a000``, ``twilight_a030``
+    (Rayleigh only, sun 3 degrees below the horizon, views from 1 degree up, as
     tests/test_ordinates.py)."""
     out = {}
     for prefix, parts, aerosol in (("", MONTE_CARLO_FILE, 1.0), ("twilight_", TWILIGHT_FILE, 0.0)):
         m = np.load(os.path.join(reference_dir, *parts))
         views = skyjax.direction(jnp.deg2rad(m["view_rel_azimuth_deg"]), jnp.deg2rad(m["view_elevation_deg"]))
         sun = skyjax.sun_direction(0.0, float(m["sun_elevation_deg"]))
-        kept = m["view_elevation_deg"] >= (1.0 if prefix else -90.0)
+        kept = m["view_elevation_deg"] >= 1.0
         for key, albedo in (("a000", 0.0), ("a030", 0.3)):
             atm = skyjax.Atmosphere.bruneton2017(m["wavelengths_nm"], aerosol_density=aerosol, ground_albedo=albedo)
             L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=float(m["viewer_altitude_m"])))
             out[prefix + key] = relative_error_stats((L / m[f"radiance_{key}"] - 1.0)[kept])
+            if not prefix:
+                out[key + "_horizon"] = relative_error_stats((L / m[f"radiance_{key}"] - 1.0)[m["view_elevation_deg"] == 0.0])
     return out
 
 

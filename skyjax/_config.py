@@ -28,7 +28,8 @@ METHODS = {cls.__name__: cls for cls in (SingleScattering, IsotropicMultiple, Ex
 # has what each was measured to reach).
 PRESETS = {
     "default": dict(),
-    "fast": dict(scattering=DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(16, 13)),
+    "fast": dict(scattering=DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(16, 13),
+                                              single_on_grid=True),
                  shell_count=10, transmittance_shape=(32, 64)),
     "single": dict(scattering=SingleScattering()),
     "seed": dict(scattering=ExactOrders(orders=2, n_omega=15), shell_count=40),

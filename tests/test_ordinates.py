@@ -173,6 +173,21 @@ def test_radiance_against_spherical_monte_carlo(albedo, key):
     assert np.median(errors) < 0.01 and np.percentile(errors, 95) < 0.03, (np.median(errors), np.percentile(errors, 95))
 
 
+def test_fast_preset_against_spherical_monte_carlo():
+    # The "fast" preset's target (issue of the presets: median <= 2 %, p95 <= 5 % at DISORT-8's
+    # time), sun at 10 deg, views from 1 deg up, black ground and albedo 0.3. Measured: median
+    # 0.44 / 0.38 %, p95 2.7 / 2.5 %, max 4.0 / 3.8 % (8 streams, 4 modes, 10 shells, the single
+    # scattering's geometry from the 16 x 13 view grid); the bounds are the target.
+    d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
+    above = d["mc_view_elevation_deg"] >= 1.0
+    views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
+    for albedo, key in [(0.0, "a000"), (0.3, "a030")]:
+        atm = skyjax.Atmosphere.bruneton2017(d["mc_wavelengths_nm"], ground_albedo=albedo)
+        L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 10.0), views, skyjax.SkyConfig.preset("fast"), altitude_m=10.0))
+        errors = np.abs(L / d[f"mc_radiance_{key}"] - 1)[above]
+        assert np.median(errors) < 0.02 and np.percentile(errors, 95) < 0.05, (key, np.median(errors), np.percentile(errors, 95))
+
+
 @pytest.mark.parametrize("albedo, key", [(0.0, "a000"), (0.3, "a030")])
 def test_twilight_against_spherical_monte_carlo(albedo, key):
     # The sun 3 deg below the horizon, Rayleigh only: the viewer in the planet's shadow, a quarter
