@@ -10,22 +10,34 @@ sun. Layout of a table ``[n_h, n_mu, n_mus, n_nu, ...]``:
   first half of the axis) and directions that do not (the second half), each half quadratic in its
   coordinate with nodes crowding toward the horizon, where the radiance changes fastest
   (``mu - mu_horizon`` proportional to ``u^2``); never interpolated across the horizon;
-- sun zenith cosine uniform in [``MU_S_MIN``, 1] (a sun further below the horizon lights nothing);
+- the sun axis, one of ``SUN_AXES``: ``"uniform"``, sun zenith cosines uniform in [``MU_S_MIN``, 1]
+  (a sun further below the horizon lights nothing), interpolated linearly (the seed's); or
+  ``"horizon"``, the sun rows of :mod:`skyjax._sun_rows` (from 2 degrees below the depression at
+  which the top of the atmosphere enters the planet's shadow to the zenith, crowded toward the
+  horizon and below it), interpolated across rows by a monotone cubic in log
+  (:func:`skyjax._sun_rows.log_row_slopes`): in twilight the light at a point falls about tenfold
+  over the 5 degrees between two uniform rows, ever faster as the sun sinks, which linear
+  interpolation overestimates and linear interpolation in log underestimates;
 - ``nu`` uniform in [-1, 1].
 
 :func:`node_directions` is the coordinate map (the directions of the nodes);
 :func:`table_coordinates` its inverse (the fractional node indices of any point and direction),
-used by :func:`lookup_direction_table`. Ground irradiance tables are over the same sun zenith
-cosines (:func:`lookup_sun_table`).
+used by :func:`lookup_direction_table`. Ground irradiance tables are over the same sun axis
+(:func:`lookup_sun_table`). A :class:`DirectionTable` holds a table in the form its sun axis is
+interpolated in.
 """
 
 from __future__ import annotations
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 
 from ._safe import safe_divide, safe_sqrt
+from ._sun_rows import hermite_log_rows, log_row_slopes, log_rows, sun_row_coordinate, sun_row_elevations
 
 MU_S_MIN = -0.3
+SUN_AXES = ("uniform", "horizon")
 _HORIZON_GAP = 1e-5  # nodes on either side of the horizon, just off the grazing ray
 
 
@@ -50,12 +62,45 @@ def table_altitudes(atmosphere, n_h):
     return atmosphere.top_altitude_m * x * x
 
 
-def table_sun_cosines(n_mus, dtype):
+class DirectionTable(eqx.Module):
+    """A table over the direction grid ``[n_h, n_mu, n_mus, n_nu, *C]``, or over the sun axis alone
+    ``[n_mus, *C]``, in the form its sun axis is interpolated in: ``stored`` is the values (``sun_axis
+    == "uniform"``; ``floor`` and ``slope`` None) or ``log(values + floor)`` (``"horizon"``,
+    :func:`log_rows`) with ``slope`` its monotone cubic's slopes across the sun rows, per row
+    (:func:`log_row_slopes`; same shape)."""
+
+    stored: jax.Array
+    floor: jax.Array | None
+    slope: jax.Array | None
+    sun_axis: str = eqx.field(static=True, default="uniform")
+
+
+def direction_table(values, sun_axis: str, sun_dim: int = 2) -> DirectionTable:
+    """The :class:`DirectionTable` of non-negative ``values`` on the grid of ``sun_axis``, whose
+    sun axis is ``values``' dimension ``sun_dim`` (2 for a direction table, 0 for a table over the
+    sun axis alone)."""
+    if sun_axis == "uniform":
+        return DirectionTable(stored=values, floor=None, slope=None, sun_axis=sun_axis)
+    stored, floor = log_rows(values)
+    return DirectionTable(stored=stored, floor=floor, slope=log_row_slopes(stored, sun_dim), sun_axis=sun_axis)
+
+
+def table_sun_cosines(atmosphere, n_mus, sun_axis: str = "uniform"):
     """Sun zenith cosines of the tables' sun axis ``[n_mus]``."""
-    return jnp.linspace(MU_S_MIN, 1.0, n_mus, dtype=dtype)
+    if sun_axis == "uniform":
+        return jnp.linspace(MU_S_MIN, 1.0, n_mus, dtype=atmosphere.bottom_radius_m.dtype)
+    return jnp.sin(sun_row_elevations(atmosphere, n_mus))
 
 
-def node_directions(atmosphere, altitude_m, shape):
+def sun_coordinate(atmosphere, mu_s, n_mus, sun_axis: str = "uniform"):
+    """Fractional sun column ``[...]`` in [0, n_mus - 1] of sun zenith cosines ``mu_s [...]`` (the
+    inverse of :func:`table_sun_cosines`; held at the ends)."""
+    if sun_axis == "uniform":
+        return jnp.clip((mu_s - MU_S_MIN) / (1.0 - MU_S_MIN), 0.0, 1.0) * (n_mus - 1)
+    return sun_row_coordinate(atmosphere, mu_s, n_mus)
+
+
+def node_directions(atmosphere, altitude_m, shape, sun_axis: str = "uniform"):
     """View and sun unit vectors ``[n_mu, n_mus, n_nu, 3]`` of the table nodes at one altitude.
 
     The view lies in the x-z plane; where a grid ``nu`` is out of reach of its ``(mu, mu_s)``
@@ -67,7 +112,7 @@ def node_directions(atmosphere, altitude_m, shape):
     u = jnp.linspace(0.0, 1.0, half, dtype=dtype)
     halves = jnp.concatenate([jnp.zeros(half, jnp.int32), jnp.ones(half, jnp.int32)])
     mu = mu_from_fraction(atmosphere, altitude_m, jnp.concatenate([u, u]), halves)[:, None, None]  # [n_mu, 1, 1]
-    ms = table_sun_cosines(n_mus, dtype)[None, :, None]
+    ms = table_sun_cosines(atmosphere, n_mus, sun_axis)[None, :, None]
     nu = jnp.linspace(-1.0, 1.0, n_nu, dtype=dtype)[None, None, :]
     sin_v = safe_sqrt((1.0 - mu) * (1.0 + mu))
     sin_s = safe_sqrt((1.0 - ms) * (1.0 + ms))
@@ -78,7 +123,7 @@ def node_directions(atmosphere, altitude_m, shape):
     return jnp.broadcast_to(view, sun.shape), sun
 
 
-def table_coordinates(atmosphere, shape, altitude_m, mu, mu_s, nu):
+def table_coordinates(atmosphere, shape, altitude_m, mu, mu_s, nu, sun_axis: str = "uniform"):
     """Inverse of the coordinate map: fractional node indices of points ``[...]``.
 
     Returns the four coordinates (altitude row, column within the half, sun column, nu column),
@@ -96,18 +141,22 @@ def table_coordinates(atmosphere, shape, altitude_m, mu, mu_s, nu):
     coords = (
         safe_sqrt(jnp.clip(altitude_m / top, 0.0, 1.0)) * (n_h - 1),
         jnp.clip(u_mu, 0.0, 1.0) * (half - 1),
-        jnp.clip((mu_s - MU_S_MIN) / (1.0 - MU_S_MIN), 0.0, 1.0) * (n_mus - 1),
+        sun_coordinate(atmosphere, mu_s, n_mus, sun_axis),
         jnp.clip((nu + 1.0) * 0.5, 0.0, 1.0) * (n_nu - 1),
     )
     return coords, jnp.where(ground, 0, half)
 
 
-def lookup_direction_table(values, atmosphere, altitude_m, mu, mu_s, nu):
-    """Quadrilinear lookup of a direction table ``values [n_h, n_mu, n_mus, n_nu, *C]`` at altitude
-    ``h`` [m], direction zenith cosine ``mu``, sun zenith cosine ``mu_s`` and direction-sun cosine
-    ``nu`` (all ``[...]``) -> ``[..., *C]``. Never interpolates across the horizon."""
+def lookup_direction_table(table: DirectionTable, atmosphere, altitude_m, mu, mu_s, nu):
+    """Lookup of a direction table ``table [n_h, n_mu, n_mus, n_nu, *C]`` at altitude ``h`` [m],
+    direction zenith cosine ``mu``, sun zenith cosine ``mu_s`` and direction-sun cosine ``nu`` (all
+    ``[...]``) -> ``[..., *C]``: quadrilinear on the uniform sun axis; on the horizon rows linear
+    across the other three axes and, between the two sun rows of each of their corners, the
+    monotone cubic of the logarithm (:func:`hermite_log_rows`), less the floor. Never interpolates
+    across the horizon."""
+    values = table.stored
     n_h, n_mu, n_mus, n_nu = values.shape[:4]
-    coords, offset = table_coordinates(atmosphere, values.shape[:4], altitude_m, mu, mu_s, nu)
+    coords, offset = table_coordinates(atmosphere, values.shape[:4], altitude_m, mu, mu_s, nu, table.sun_axis)
     sizes = [n_h, n_mu // 2, n_mus, n_nu]
     index, frac = [], []
     for c, n in zip(coords, sizes):
@@ -116,21 +165,37 @@ def lookup_direction_table(values, atmosphere, altitude_m, mu, mu_s, nu):
         frac.append(c - i0)
     extra = (None,) * (values.ndim - 4)
     total = 0.0
-    for corner in range(16):
-        bits = [(corner >> k) & 1 for k in range(4)]
+    if table.sun_axis == "uniform":
+        for corner in range(16):
+            bits = [(corner >> k) & 1 for k in range(4)]
+            weight = 1.0
+            for b, f in zip(bits, frac):
+                weight = weight * (f if b else 1.0 - f)
+            value = values[index[0] + bits[0], offset + index[1] + bits[1], index[2] + bits[2], index[3] + bits[3]]
+            total = total + weight[(...,) + extra] * value
+        return total
+    f_sun = frac[2][(...,) + extra]
+    for corner in range(8):
+        bits = [(corner >> k) & 1 for k in range(3)]
         weight = 1.0
-        for b, f in zip(bits, frac):
+        for b, f in zip(bits, (frac[0], frac[1], frac[3])):
             weight = weight * (f if b else 1.0 - f)
-        value = values[index[0] + bits[0], offset + index[1] + bits[1], index[2] + bits[2], index[3] + bits[3]]
-        total = total + weight[(...,) + extra] * value
-    return total
+        i_h, i_mu, i_nu = index[0] + bits[0], offset + index[1] + bits[1], index[3] + bits[2]
+        low, high = values[i_h, i_mu, index[2], i_nu], values[i_h, i_mu, index[2] + 1, i_nu]
+        d_low, d_high = table.slope[i_h, i_mu, index[2], i_nu], table.slope[i_h, i_mu, index[2] + 1, i_nu]
+        total = total + weight[(...,) + extra] * hermite_log_rows(low, high, d_low, d_high, f_sun)
+    return jnp.maximum(total - table.floor, 0.0)
 
 
-def lookup_sun_table(values, mu_s):
-    """Linear interpolation of a table over the sun axis, ``values [n_mus, L]``, at sun zenith
-    cosines ``[...]`` -> ``[..., L]`` (held at the first node below ``MU_S_MIN``)."""
+def lookup_sun_table(table: DirectionTable, atmosphere, mu_s):
+    """Interpolation of a table over the sun axis alone, ``table [n_mus, L]``, at sun zenith cosines
+    ``[...]`` -> ``[..., L]`` (held at the ends): linear on the uniform axis, the monotone cubic in
+    log on the horizon rows."""
+    values = table.stored
     n = values.shape[0]
-    c = jnp.clip((mu_s - MU_S_MIN) / (1.0 - MU_S_MIN), 0.0, 1.0) * (n - 1)
+    c = sun_coordinate(atmosphere, mu_s, n, table.sun_axis)
     i0 = jnp.clip(jnp.floor(c).astype(jnp.int32), 0, n - 2)
     f = (c - i0)[..., None]
-    return values[i0] * (1.0 - f) + values[i0 + 1] * f
+    if table.sun_axis == "uniform":
+        return values[i0] * (1.0 - f) + values[i0 + 1] * f
+    return jnp.maximum(hermite_log_rows(values[i0], values[i0 + 1], table.slope[i0], table.slope[i0 + 1], f) - table.floor, 0.0)

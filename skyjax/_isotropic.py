@@ -30,19 +30,14 @@ from ._integrator import direct_ground_irradiance, ground_reflection, trace_rays
 from ._quadrature import fibonacci_directions
 from ._rays import Shells
 from ._safe import safe_sqrt
-from ._sun_rows import sun_row_coordinate, sun_row_elevations
+from ._sun_rows import log_rows, sun_row_coordinate, sun_row_elevations
 from ._transmittance import TransmittanceTable
-
-
-# Floor of the table's logarithm, relative to its largest value: far below anything it holds where
-# any air above a point is lit (the lowest sun row is dark).
-LOG_FLOOR = 1e-12
 
 
 class MultipleScatteringTable(eqx.Module):
     """``log_psi [n_h, n_sun, L]``: the log of the mean multiply scattered radiance psi [1/sr]
-    (plus ``LOG_FLOOR`` times its maximum) over altitude ``h = top x^2`` (``x`` uniform in [0, 1])
-    and the sun rows of :mod:`skyjax._sun_rows` (crowded toward the horizon and below it, where
+    plus ``floor`` (:func:`skyjax._sun_rows.log_rows`) over altitude ``h = top x^2`` (``x``
+    uniform in [0, 1]) and the sun rows of :mod:`skyjax._sun_rows` (crowded toward the horizon and below it, where
     psi falls exponentially as the sun sinks; interpolated in log across them)."""
 
     log_psi: jax.Array
@@ -78,8 +73,8 @@ def isotropic_multiple_scattering_table(atmosphere, table: TransmittanceTable, s
     # Checkpointed: a linearised or differentiated table keeps each altitude's inputs and
     # recomputes its rays, instead of holding every altitude's rays at once.
     psi = jax.lax.map(jax.checkpoint(per_altitude), altitude)
-    floor = LOG_FLOOR * jax.lax.stop_gradient(jnp.max(psi))
-    return MultipleScatteringTable(log_psi=jnp.log(jnp.maximum(psi, 0.0) + floor), floor=floor)
+    log_psi, floor = log_rows(psi)
+    return MultipleScatteringTable(log_psi=log_psi, floor=floor)
 
 
 def lookup_multiple_scattering(ms: MultipleScatteringTable, atmosphere, altitude_m, mu_s):

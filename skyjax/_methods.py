@@ -35,7 +35,7 @@ import jax.numpy as jnp
 
 from ._atmosphere import scattering_per_species
 from ._checks import check_integer
-from ._direction_table import lookup_direction_table, lookup_sun_table
+from ._direction_table import SUN_AXES, lookup_direction_table, lookup_sun_table
 from ._inscatter import inscattering_source
 from ._integrator import direct_ground_irradiance, ground_reflection, source_segments
 from ._isotropic import isotropic_multiple_scattering_table, lookup_multiple_scattering
@@ -216,6 +216,14 @@ class ExactOrders(ScatteringMethod):
             15 directions) and the orders gain energy order after order in aerosol-dominated skies
             (docs/planning.md); with it the phase's shape is still sampled by the directions.
         ray_batch: view rays per chunk of the second order's lookups (bounds memory).
+        sun_axis: the tables' sun axis: ``"uniform"`` (sun zenith cosines uniform in [-0.3, 1],
+            interpolated linearly: the seed's) or ``"horizon"`` (the sun rows of
+            :mod:`skyjax._sun_rows`, from 2 degrees below the depression at which the top of the
+            atmosphere enters the planet's shadow, -9.9 deg for the Earth, to the zenith, crowded
+            toward the horizon and below it, interpolated in log with a monotone cubic). In
+            twilight the light at a point falls about tenfold between two uniform rows, and with
+            them the multiply scattered light comes out 1.4-1.6 times the spherical Monte Carlo's
+            at sun -3 deg; with the horizon rows 0.90-1.04 (docs/accuracy.md), for 3 % more time.
     """
 
     orders: int = 2
@@ -226,6 +234,7 @@ class ExactOrders(ScatteringMethod):
     species: str = "rayleigh_mie"
     phase_normalization: bool = False
     ray_batch: int = 16
+    sun_axis: str = "uniform"
 
     def __post_init__(self):
         _positive_int("ExactOrders", "orders", self.orders, 2)
@@ -237,6 +246,8 @@ class ExactOrders(ScatteringMethod):
         if shape[1] % 2 or shape[1] < 4:
             raise ValueError(f"ExactOrders.table_shape[1] (zenith cosines) must be even and >= 4, got {shape!r}")
         object.__setattr__(self, "table_shape", shape)
+        if self.sun_axis not in SUN_AXES:
+            raise ValueError(f"ExactOrders.sun_axis must be one of {SUN_AXES}, got {self.sun_axis!r}")
         _positive_int("ExactOrders", "shells", self.shells, 2)
         if self.species not in SECOND_ORDER_SPECIES:
             raise ValueError(f"ExactOrders.species must be one of {SECOND_ORDER_SPECIES}, got {self.species!r}")
@@ -263,7 +274,8 @@ class ExactOrders(ScatteringMethod):
     def tables(self, atmosphere, transmittance, config):
         return order_tables(atmosphere, transmittance, orders=self.orders, shape=self.table_shape,
                             shells=Shells(self.shells, config.shell_placement), species=config.species,
-                            ground=config.has("ground"), shadow=config.has("shadow"), rule=self.rule)
+                            ground=config.has("ground"), shadow=config.has("shadow"), rule=self.rule,
+                            sun_axis=self.sun_axis)
 
     def view_ray_batch(self, requested, count):
         # Each ray of the second order holds [samples, n_omega, 16 corners] lookups: fewer at once.
@@ -298,7 +310,7 @@ class ExactOrders(ScatteringMethod):
 
     def ground_radiance(self, atmosphere, tables, rays, config):
         # The direct sun and orders 1..N-1 of the skylight, reflected once more.
-        irradiance = direct_ground_irradiance(rays) + lookup_sun_table(tables.ground, rays.mu_s[..., -1])
+        irradiance = direct_ground_irradiance(rays) + lookup_sun_table(tables.ground, atmosphere, rays.mu_s[..., -1])
         return ground_reflection(rays, irradiance, atmosphere.ground_albedo)
 
     def supports_aerial_perspective(self):

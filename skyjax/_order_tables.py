@@ -15,8 +15,10 @@ direction ``omega`` (the radiance seen looking along ``omega``), per unit solar 
 scattering by each scatterer without its phase function, which is applied at the lookup so that
 the aerosol's forward peak is exact, plus the direct sun reflected by the ground). Every ``q_k``
 and ``I_k`` is a direction table (:mod:`skyjax._direction_table`); ``E_k`` a table over the sun
-zenith cosine at the ground. Orders 3 to N are a ``lax.scan`` over one order's step, so compile
-time does not grow with N. This is the scheme of Bruneton and Neyret 2008 ("Precomputed
+zenith cosine at the ground; all of them over the same sun axis (``sun_axis``, one of
+:data:`~skyjax._direction_table.SUN_AXES`), each kept as a
+:class:`~skyjax._direction_table.DirectionTable` where it is looked up. Orders 3 to N are a
+``lax.scan`` over one order's step, so compile time does not grow with N. This is the scheme of Bruneton and Neyret 2008 ("Precomputed
 atmospheric scattering", EGSR), with the seed's direction sum (:mod:`skyjax._inscatter`) for the
 gathering step.
 
@@ -32,6 +34,8 @@ import jax.numpy as jnp
 
 from ._atmosphere import scattering_per_species
 from ._direction_table import (
+    DirectionTable,
+    direction_table,
     lookup_direction_table,
     lookup_sun_table,
     node_directions,
@@ -48,12 +52,13 @@ from ._transmittance import TransmittanceTable
 
 
 class SingleScatteringTable(eqx.Module):
-    """Phase-less order-1 light ``[n_h, n_mu, n_mus, n_nu, L, C]`` [1/sr x sr = -]: single
-    scattering by each of the static ``scatterers`` (Rayleigh, aerosol; by default both) without
-    its phase function, then, when ``ground`` (static) is True, the direct sun reflected by a
-    Lambertian ground (``albedo / pi E_sun T``, isotropic: its "phase" is 1)."""
+    """Phase-less order-1 light ``[n_h, n_mu, n_mus, n_nu, L, C]`` [1/sr x sr = -] (a
+    :class:`~skyjax._direction_table.DirectionTable`): single scattering by each of the static
+    ``scatterers`` (Rayleigh, aerosol; by default both) without its phase function, then, when
+    ``ground`` (static) is True, the direct sun reflected by a Lambertian ground
+    (``albedo / pi E_sun T``, isotropic: its "phase" is 1)."""
 
-    phaseless: jax.Array
+    phaseless: DirectionTable
     scatterers: tuple = eqx.field(static=True, default=("rayleigh", "aerosol"))
     ground: bool = eqx.field(static=True, default=True)
 
@@ -67,24 +72,26 @@ class OrderTables(eqx.Module):
         source: ``sum_{k=3}^{N} q_k`` ``[n_h, n_mu, n_mus, n_nu, L, n]`` [1/sr], per scatterer
             with its phase toward the direction applied (None when N = 2).
         ground: ``E_1 + ... + E_{N-1}`` ``[n_mus, L]``: diffuse irradiance of the ground per unit
-            solar irradiance, over the sun zenith cosines of the tables (None for a black ground,
-            which needs no irradiance tables).
+            solar irradiance, over the sun axis of the tables (None for a black ground, which
+            needs no irradiance tables).
+
+    Each is a :class:`~skyjax._direction_table.DirectionTable` over the same sun axis.
     """
 
     single: SingleScatteringTable
-    source: jax.Array | None
-    ground: jax.Array | None
+    source: DirectionTable | None
+    ground: DirectionTable | None
 
 
 def single_scattering_table(atmosphere, table: TransmittanceTable, shape, shells: Shells, species, ground: bool,
-                            shadow: bool) -> SingleScatteringTable:
-    """Precompute :class:`SingleScatteringTable` on the direction-table ``shape``, each node's ray
-    through ``shells``."""
+                            shadow: bool, sun_axis: str = "uniform") -> SingleScatteringTable:
+    """Precompute :class:`SingleScatteringTable` on the direction-table ``shape`` and ``sun_axis``,
+    each node's ray through ``shells``."""
     scatterers = tuple(s for s in species if s != "ozone")
     beta = scattering_per_species(atmosphere, scatterers).T  # [L, n]
 
     def per_altitude(h):
-        view, sun = node_directions(atmosphere, h, shape)
+        view, sun = node_directions(atmosphere, h, shape, sun_axis)
         rays = trace_rays(atmosphere, table, sun, view, h, shells, species, shadow)  # [n_mu, n_mus, n_nu]
         scattered = jnp.sum(rays.sun_segments, axis=-3) * beta  # [n_mu, n_mus, n_nu, L, n]
         if not ground:
@@ -92,8 +99,8 @@ def single_scattering_table(atmosphere, table: TransmittanceTable, shape, shells
         reflected = ground_reflection(rays, direct_ground_irradiance(rays), atmosphere.ground_albedo)
         return jnp.concatenate([scattered, reflected[..., None]], axis=-1)
 
-    return SingleScatteringTable(phaseless=jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0])),
-                                 scatterers=scatterers, ground=ground)
+    phaseless = jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0]))
+    return SingleScatteringTable(phaseless=direction_table(phaseless, sun_axis), scatterers=scatterers, ground=ground)
 
 
 def lookup_single_scattering(sst: SingleScatteringTable, atmosphere, altitude_m, mu, mu_s, nu):
@@ -106,12 +113,12 @@ def lookup_single_scattering(sst: SingleScatteringTable, atmosphere, altitude_m,
     return jnp.sum(total * phases[..., None, :], axis=-1)
 
 
-def ground_irradiance_table(incoming, atmosphere, n_mus):
+def ground_irradiance_table(incoming, atmosphere, n_mus, sun_axis: str = "uniform"):
     """``E(mu_s)`` ``[n_mus, L]``: the irradiance of a horizontal ground from the radiance
-    ``incoming(h, mu, mu_s, nu) -> [..., L]``, over the tables' sun zenith cosines."""
+    ``incoming(h, mu, mu_s, nu) -> [..., L]``, over the sun zenith cosines of ``sun_axis``."""
     dtype = atmosphere.bottom_radius_m.dtype
     dirs, weights = (jnp.asarray(a, dtype) for a in cosine_hemisphere_rule())
-    mu_s = table_sun_cosines(n_mus, dtype)[:, None]
+    mu_s = table_sun_cosines(atmosphere, n_mus, sun_axis)[:, None]
     sin_s = safe_sqrt((1.0 - mu_s) * (1.0 + mu_s))
     nu = jnp.clip(dirs[:, 2] * mu_s + dirs[:, 0] * sin_s, -1.0, 1.0)  # [n_mus, n]
     shape = nu.shape
@@ -119,12 +126,12 @@ def ground_irradiance_table(incoming, atmosphere, n_mus):
     return jnp.einsum("mnl,n->ml", radiance, weights)
 
 
-def source_table(incoming, atmosphere, shape, scatterers, rule: dict):
+def source_table(incoming, atmosphere, shape, scatterers, rule: dict, sun_axis: str = "uniform"):
     """``q_k`` ``[n_h, n_mu, n_mus, n_nu, L, n]`` on the table nodes from the radiance arriving
     there, ``incoming(h, mu, mu_s, nu) -> [..., L]`` (the seed's ``n_omega`` sum)."""
 
     def per_altitude(h):
-        view, sun = node_directions(atmosphere, h, shape)
+        view, sun = node_directions(atmosphere, h, shape, sun_axis)
         nu = jnp.clip(jnp.sum(view * sun, axis=-1), -1.0, 1.0)
         h_nodes = jnp.broadcast_to(h, nu.shape)
         return inscattering_source(incoming, atmosphere, h_nodes, view[..., 2], sun[..., 2], nu, scatterers=scatterers,
@@ -133,16 +140,17 @@ def source_table(incoming, atmosphere, shape, scatterers, rule: dict):
     return jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0]))
 
 
-def radiance_table(source, ground, atmosphere, table: TransmittanceTable, shape, shells: Shells, species, shadow: bool):
-    """``I_k`` ``[n_h, n_mu, n_mus, n_nu, L]`` on the table nodes: ``source = q_k`` integrated along
-    each node's ray, plus the ground's reflection of ``ground = E_{k-1}`` ``[n_mus, L]`` (None: a
-    black ground)."""
+def radiance_table(source: DirectionTable, ground: DirectionTable | None, atmosphere, table: TransmittanceTable, shape,
+                   shells: Shells, species, shadow: bool):
+    """``I_k`` ``[n_h, n_mu, n_mus, n_nu, L]`` on the table nodes (of ``source``'s sun axis):
+    ``source = q_k`` integrated along each node's ray, plus the ground's reflection of
+    ``ground = E_{k-1}`` ``[n_mus, L]`` (None: a black ground)."""
     scatterers = tuple(s for s in species if s != "ozone")
     beta = scattering_per_species(atmosphere, scatterers).T  # [L, n]
     R = atmosphere.bottom_radius_m
 
     def per_altitude(h):
-        view, sun = node_directions(atmosphere, h, shape)
+        view, sun = node_directions(atmosphere, h, shape, source.sun_axis)
         rays = trace_rays(atmosphere, table, sun, view, h, shells, species, shadow)  # [n_mu, n_mus, n_nu]
         q = lookup_direction_table(source, atmosphere, rays.samples.altitude_m,
                                    ray_zenith_cosines(rays.samples, view[..., 2], R + h, R), rays.mu_s,
@@ -150,45 +158,49 @@ def radiance_table(source, ground, atmosphere, table: TransmittanceTable, shape,
         along = jnp.sum(source_segments(rays, q, beta), axis=-2)
         if ground is None:
             return along
-        irradiance = lookup_sun_table(ground, rays.mu_s[..., -1])
+        irradiance = lookup_sun_table(ground, atmosphere, rays.mu_s[..., -1])
         return along + ground_reflection(rays, irradiance, atmosphere.ground_albedo)
 
     return jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0]))
 
 
 def order_tables(atmosphere, table: TransmittanceTable, *, orders: int, shape, shells: Shells, species, ground: bool,
-                 shadow: bool, rule: dict) -> OrderTables:
-    """Precompute :class:`OrderTables` for ``orders >= 2`` on the direction-table ``shape``, the
-    table rays through ``shells``, the direction sum set by ``rule``."""
+                 shadow: bool, rule: dict, sun_axis: str = "uniform") -> OrderTables:
+    """Precompute :class:`OrderTables` for ``orders >= 2`` on the direction-table ``shape`` and
+    ``sun_axis``, the table rays through ``shells``, the direction sum set by ``rule``."""
     n_mus = shape[2]
     scatterers = tuple(s for s in species if s != "ozone")
-    single = single_scattering_table(atmosphere, table, shape, shells, species, ground, shadow)
+    single = single_scattering_table(atmosphere, table, shape, shells, species, ground, shadow, sun_axis)
 
     def from_single(h, mu, mu_s, nu):
         return lookup_single_scattering(single, atmosphere, h, mu, mu_s, nu)
 
     def irradiance(incoming):
         # A black ground reflects nothing: no irradiance tables at all.
-        return ground_irradiance_table(incoming, atmosphere, n_mus) if ground else None
+        return ground_irradiance_table(incoming, atmosphere, n_mus, sun_axis) if ground else None
+
+    def stored(values, sun_dim=2):
+        return None if values is None else direction_table(values, sun_axis, sun_dim)
 
     e1 = irradiance(from_single)
     if orders == 2:
-        return OrderTables(single=single, source=None, ground=e1)
+        return OrderTables(single=single, source=None, ground=stored(e1, 0))
 
-    def table_lookup(values):
+    def table_lookup(values: DirectionTable):
         return lambda h, mu, mu_s, nu: lookup_direction_table(values, atmosphere, h, mu, mu_s, nu)
 
     def add(a, b):
         return None if a is None else a + b
 
     def next_order(i_prev, e_prev):
-        q = source_table(table_lookup(i_prev), atmosphere, shape, scatterers, rule)
-        i_next = radiance_table(q, e_prev, atmosphere, table, shape, shells, species, shadow)
+        q = source_table(table_lookup(i_prev), atmosphere, shape, scatterers, rule, sun_axis)
+        i_next = stored(radiance_table(stored(q), stored(e_prev, 0), atmosphere, table, shape, shells, species, shadow))
         return q, i_next, irradiance(table_lookup(i_next))
 
-    # Order 2's table (feeds order 3), then orders 3..N-1 as a scan, then q_N.
-    q2 = source_table(from_single, atmosphere, shape, scatterers, rule)
-    i_prev = radiance_table(q2, e1, atmosphere, table, shape, shells, species, shadow)
+    # Order 2's table (feeds order 3), then orders 3..N-1 as a scan, then q_N. The sums are of the
+    # tables' values; each table is kept in its sun axis' form (direction_table) where it is looked up.
+    q2 = source_table(from_single, atmosphere, shape, scatterers, rule, sun_axis)
+    i_prev = stored(radiance_table(stored(q2), stored(e1, 0), atmosphere, table, shape, shells, species, shadow))
     e_prev = irradiance(table_lookup(i_prev))
 
     def step(carry, _):
@@ -199,5 +211,5 @@ def order_tables(atmosphere, table: TransmittanceTable, *, orders: int, shape, s
     q_sum = jnp.zeros(q2.shape, q2.dtype)
     (i_prev, e_prev, q_sum, e_sum), _ = jax.lax.scan(step, (i_prev, e_prev, q_sum, add(e1, e_prev)), None,
                                                      length=orders - 3)
-    q_sum = q_sum + source_table(table_lookup(i_prev), atmosphere, shape, scatterers, rule)
-    return OrderTables(single=single, source=q_sum, ground=e_sum)
+    q_sum = q_sum + source_table(table_lookup(i_prev), atmosphere, shape, scatterers, rule, sun_axis)
+    return OrderTables(single=single, source=stored(q_sum), ground=stored(e_sum, 0))

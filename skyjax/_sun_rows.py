@@ -5,12 +5,14 @@ below the horizon (the lit air above a point thins out until the top of the atmo
 planet's shadow). Rows uniform in the sun's zenith cosine leave gaps of 7 degrees there; these rows
 run from 2 degrees below the depression at which the top of the atmosphere enters the shadow
 (-9.9 deg for the Earth's 60 km) to the zenith, 19 times denser at the lowest row than at the
-zenith. Used by the discrete-ordinate tables and the isotropic multiple-scattering table, which
-interpolate the field's magnitude across rows in log.
+zenith. Used by the discrete-ordinate tables, the isotropic multiple-scattering table and the exact
+orders' tables with ``ExactOrders(sun_axis="horizon")``, which interpolate the field's magnitude
+across rows in log (:func:`log_rows`; the exact orders with a monotone cubic, :func:`log_row_slopes`).
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -21,6 +23,9 @@ from ._safe import horizon_dip, safe_sqrt
 _SUN_MAP_QUADRATIC = 0.9
 # Margin below the depression at which the top of the atmosphere leaves the planet's shadow.
 _SUN_ROW_MARGIN_RAD = np.deg2rad(2.0)
+# Floor of a table's logarithm, relative to its largest value: far below anything it holds where
+# any air above a point is lit (the lowest sun row is dark).
+LOG_FLOOR = 1e-12
 
 
 def lowest_sun_elevation(atmosphere):
@@ -51,3 +56,53 @@ def sun_row_coordinate(atmosphere, mu_s, count: int):
     # a x^2 + (1 - a) x = y: the root's argument is >= (1 - a)^2 > 0.
     x = (jnp.sqrt((1.0 - a) ** 2 + 4.0 * a * y) - (1.0 - a)) / (2.0 * a)
     return jnp.clip(x * (count - 1), 0.0, count - 1)
+
+
+def log_rows(values):
+    """A non-negative table in the form interpolated in log across the sun rows:
+    ``(log(max(values, 0) + floor), floor)`` with ``floor = LOG_FLOOR`` times its largest value (held
+    out of the gradient; at least the dtype's smallest normal number, so that a table of zeros
+    stays finite). The field falls about exponentially with the sun's depression: the isotropic
+    table interpolates this logarithm linearly across rows (``a^(1 - f) b^f``), the exact orders'
+    tables with a monotone cubic (:func:`log_row_slopes`); either less the floor."""
+    tiny = jnp.finfo(values.dtype).tiny
+    floor = jnp.maximum(LOG_FLOOR * jax.lax.stop_gradient(jnp.max(values)), tiny)
+    return jnp.log(jnp.maximum(values, 0.0) + floor), floor
+
+
+def log_row_slopes(log_values, axis: int):
+    """Slopes ``d [...]`` of ``log_values`` along the sun-row ``axis`` (per row) for a monotone
+    cubic Hermite interpolation across the rows (PCHIP, Fritsch and Carlson 1980, "Monotone
+    piecewise cubic interpolation", SIAM J. Numer. Anal. 17, 238): at an interior row the harmonic
+    mean of the two secants where they have the same sign, else 0; at the ends the one-sided
+    three-point slope, limited as in Fritsch and Carlson. The interpolant stays between the two rows'
+    values on every interval (no overshoot into negative or spurious light) and follows the bend of
+    the field's logarithm, which falls ever faster as the sun sinks (linear in log, the twilight
+    light between two rows 3.5 degrees apart comes out 20-25 % too dark)."""
+    x = jnp.moveaxis(log_values, axis, 0)
+    secant = x[1:] - x[:-1]  # [n - 1, ...]
+    before, after = secant[:-1], secant[1:]
+    same = before * after > 0.0
+    # Double where: the discarded branch never divides by zero (no NaN in its gradient).
+    total = jnp.where(same, before + after, 1.0)
+    interior = jnp.where(same, 2.0 * before * after / total, 0.0)
+
+    def end(s0, s1):
+        d = 0.5 * (3.0 * s0 - s1)
+        d = jnp.where(d * s0 <= 0.0, 0.0, d)
+        return jnp.where((s0 * s1 <= 0.0) & (jnp.abs(d) > 3.0 * jnp.abs(s0)), 3.0 * s0, d)
+
+    if x.shape[0] == 2:
+        slopes = jnp.stack([secant[0], secant[0]])
+    else:
+        slopes = jnp.concatenate([end(secant[0], secant[1])[None], interior, end(secant[-1], secant[-2])[None]])
+    return jnp.moveaxis(slopes, 0, axis)
+
+
+def hermite_log_rows(low, high, slope_low, slope_high, t):
+    """Between two sun rows: ``exp`` of the cubic Hermite interpolant of the logarithms ``low``,
+    ``high`` with slopes (per row) ``slope_low``, ``slope_high`` at the fraction ``t`` in [0, 1]."""
+    t2 = t * t
+    t3 = t2 * t
+    return jnp.exp((2.0 * t3 - 3.0 * t2 + 1.0) * low + (t3 - 2.0 * t2 + t) * slope_low
+                   + (3.0 * t2 - 2.0 * t3) * high + (t3 - t2) * slope_high)

@@ -11,10 +11,23 @@ import pytest
 import skyjax
 
 from helpers import thin_limit_growth, views_from_zenith_azimuth
+from scipy.interpolate import PchipInterpolator
+
+from skyjax._direction_table import (
+    direction_table,
+    lookup_direction_table,
+    lookup_sun_table,
+    mu_from_fraction,
+    sun_coordinate,
+    table_altitudes,
+    table_sun_cosines,
+)
 from skyjax._inscatter import inscattering_source
 from skyjax._quadrature import sphere_rule
+from skyjax._sun_rows import hermite_log_rows, log_row_slopes
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_reference.npz")
+TWILIGHT = os.path.join(os.path.dirname(__file__), "data", "twilight_order2_reference.npz")
 
 
 def test_second_order_matches_the_monte_carlo_order_two_tally(x64):
@@ -31,6 +44,99 @@ def test_second_order_matches_the_monte_carlo_order_two_tally(x64):
     errors = np.abs((both - first) / d["mc_order2_a000"] - 1)
     high = d["mc_view_elevation_deg"] >= 10
     assert np.median(errors) < 0.02 and errors[high].max() < 0.13, (np.median(errors), errors[high].max())
+
+
+def test_twilight_second_order_against_the_monte_carlo_order_two_tally(x64):
+    # Sun 3 deg below the horizon, Rayleigh, black ground, the 40 views at >= 1 deg (the Monte
+    # Carlo's order-2 tally, 1-sigma 1-3 % per view). Light at a point falls about tenfold over the
+    # 7 degrees between two rows of the uniform sun axis: there the second order came out 1.40 /
+    # 1.42 / 1.41 times the tally (median ratio at 680 / 550 / 440 nm; 95th percentile 1.83 / 1.75
+    # / 1.65), and interpolated linearly in log across the horizon rows 0.74 / 0.77 / 0.79. With
+    # the horizon rows and the monotone cubic in log: 0.90 / 0.95 / 0.98 (95th percentile 0.94 /
+    # 0.98 / 1.03), against 0.97 for either axis with 192 sun rows (the rest of the gap is the 16
+    # altitudes, 15 directions and 20 shells). Both bounds fail the uniform axis and the
+    # log-linear interpolation.
+    d = np.load(TWILIGHT)
+    atm = skyjax.Atmosphere.bruneton2017(d["wavelengths_nm"], aerosol_density=0.0, ground_albedo=0.0)
+    views = skyjax.direction(jnp.deg2rad(d["view_rel_azimuth_deg"]), jnp.deg2rad(d["view_elevation_deg"]))
+    sun = skyjax.sun_direction(0.0, float(d["sun_elevation_deg"]))
+    config = skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=2, sun_axis="horizon"))
+    both = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=10.0))
+    first = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=10.0))
+    above = d["view_elevation_deg"] >= 1.0
+    ratio = ((both - first) / d["order2_a000"])[above]
+    median, p95 = np.median(ratio, axis=0), np.percentile(ratio, 95, axis=0)
+    assert np.all((median > 0.85) & (median < 1.05)) and np.all(p95 < 1.1), (median, p95)
+
+
+def test_horizon_sun_axis_interpolates_in_log_with_a_monotone_cubic(x64):
+    # The slopes are PCHIP's (Fritsch and Carlson; scipy's PchipInterpolator on equal steps, its end
+    # conditions included), here on the logarithm of rows that rise from a dark floor, bend, level
+    # off and fall again, and on two rows.
+    rows = np.log(np.array([1e-12, 1e-12, 1e-12, 3e-8, 2e-5, 6e-4, 3e-3, 8e-3, 1e-2, 9e-3, 9e-3, 4e-3]))
+    x = np.linspace(0.0, rows.size - 1, 10 * (rows.size - 1) + 1)
+    for y in (rows, rows[:2]):
+        d = np.asarray(log_row_slopes(jnp.asarray(y), axis=0))
+        i = np.minimum(np.floor(x[x <= y.size - 1]).astype(int), y.size - 2)
+        t = x[x <= y.size - 1] - i
+        ours = np.log(np.asarray(hermite_log_rows(y[i], y[i + 1], d[i], d[i + 1], t)))
+        np.testing.assert_allclose(ours, PchipInterpolator(np.arange(y.size), y)(x[x <= y.size - 1]), rtol=0, atol=1e-10)
+        # Monotone: never outside its two rows (no spurious light past a dark row).
+        assert np.all(ours <= np.maximum(y[i], y[i + 1]) + 1e-12) and np.all(ours >= np.minimum(y[i], y[i + 1]) - 1e-12)
+
+
+@pytest.mark.parametrize("sun_axis", ["uniform", "horizon"])
+def test_direction_table_nodes_round_trip(x64, sun_axis):
+    # The sun axis' inverse map gives back each row's index, and a lookup at the nodes gives back
+    # the nodes' values (both axes; on the horizon rows through the logarithm and the floor).
+    atm = skyjax.Atmosphere.earth()
+    shape = (4, 8, 12, 5)
+    mu_s = table_sun_cosines(atm, shape[2], sun_axis)
+    np.testing.assert_allclose(np.asarray(sun_coordinate(atm, mu_s, shape[2], sun_axis)), np.arange(shape[2]), atol=1e-9)
+    values = np.random.default_rng(0).uniform(0.0, 1.0, shape + (2,))
+    values[:, :, :3] *= 1e-9  # dark rows below the horizon
+    table = direction_table(jnp.asarray(values), sun_axis)
+    ih, imu, isun, inu = np.meshgrid(*(np.arange(n) for n in shape), indexing="ij")
+    h = np.asarray(table_altitudes(atm, shape[0]))[ih]
+    u = np.linspace(0.0, 1.0, shape[1] // 2)[imu % (shape[1] // 2)]
+    mu = np.asarray(mu_from_fraction(atm, jnp.asarray(h), jnp.asarray(u), jnp.asarray(imu // (shape[1] // 2))))
+    nu = np.linspace(-1.0, 1.0, shape[3])[inu]
+    got = np.asarray(lookup_direction_table(table, atm, *(jnp.asarray(a) for a in (h, mu, np.asarray(mu_s)[isun], nu))))
+    # 1e-5: at the first node of each half (u = 0) the zenith-cosine map's square root turns the
+    # rounding of mu into ~1e-8 of a cell (measured 1.6e-6 relative on either sun axis).
+    np.testing.assert_allclose(got, values, rtol=1e-5, atol=1e-12 * values.max())
+    sun_only = direction_table(jnp.asarray(values[0, 0, :, 0]), sun_axis, sun_dim=0)
+    np.testing.assert_allclose(np.asarray(lookup_sun_table(sun_only, atm, mu_s)), values[0, 0, :, 0], rtol=1e-7,
+                               atol=1e-12 * values.max())
+
+
+def test_horizon_sun_axis_lookup_gradient(x64):
+    # Through the logarithm, its floor and the cubic's slopes (double where where two secants
+    # differ in sign or vanish), the lookup's derivative with respect to the table is finite, with
+    # dark rows of exact zeros and with two equal rows, and equals the central difference where the
+    # slopes are differentiable (two equal rows are a kink of PCHIP's slope, continuous but one-sided
+    # there). Relative 1e-7: the difference's own error at a step of 1e-6, measured 8e-9.
+    atm = skyjax.Atmosphere.earth()
+    rng = np.random.default_rng(1)
+    values = rng.uniform(0.5, 1.0, (3, 8, 10, 4, 2)) * np.exp(np.linspace(-12.0, 0.0, 10))[:, None, None]
+    values[:, :, :2] = 0.0  # dark rows
+    direction = rng.normal(size=values.shape)
+    direction.flat[np.argmax(values)] = 0.0  # the floor (1e-12 of the largest value) is held out of the gradient
+    points = [jnp.asarray(a) for a in (rng.uniform(0.0, 6e4, 50), rng.uniform(-1.0, 1.0, 50), rng.uniform(-0.3, 1.0, 50),
+                                       rng.uniform(-1.0, 1.0, 50))]
+
+    def lookups(values):
+        def f(s):
+            table = direction_table(jnp.asarray(values) * (1.0 + s * jnp.asarray(direction)), "horizon")
+            return jnp.sum(lookup_direction_table(table, atm, *points))
+        return jax.jit(f)
+
+    f = lookups(values)
+    derivative = jax.jit(jax.grad(f))(0.0)
+    assert np.isfinite(derivative) and derivative != 0.0
+    np.testing.assert_allclose(derivative, (f(1e-6) - f(-1e-6)) / 2e-6, rtol=1e-7)
+    values[:, :, 7:9] = values[:, :, 7:8]  # two equal rows
+    assert np.isfinite(jax.jit(jax.grad(lookups(values)))(0.0))
 
 
 def test_second_order_grows_as_the_square_of_the_coefficients(x64):
@@ -141,3 +247,5 @@ def test_phase_normalization_option_is_checked():
         skyjax.ExactOrders(orders=1)
     with pytest.raises(ValueError, match=r"table_shape\[1\]"):
         skyjax.ExactOrders(table_shape=(8, 7, 8, 8))
+    with pytest.raises(ValueError, match=r"sun_axis must be one of \('uniform', 'horizon'\)"):
+        skyjax.ExactOrders(sun_axis="twilight")
