@@ -27,12 +27,14 @@ METHODS = {cls.__name__: cls for cls in (SingleScattering, IsotropicMultiple, Ex
 PRESETS = {
     "draft": dict(shell_count=10, shell_placement="uniform"),
     "fast": dict(shell_count=10, scattering=IsotropicMultiple()),
-    "high": dict(scattering=ExactOrders(orders=5, n_omega=15, phase_normalization=True)),
-    "reference": dict(scattering=ExactOrders(orders=6, n_omega=64), shell_count=100, transmittance_shape=(128, 256),
+    "high": dict(scattering=ExactOrders(orders=5, n_omega=15, phase_normalization=True, sun_axis="horizon")),
+    "reference": dict(scattering=ExactOrders(orders=6, n_omega=64, sun_axis="horizon"), shell_count=100, transmittance_shape=(128, 256),
                       transmittance_steps=128),
 }
 
-# The fields SkyConfig had before the method objects, and where each one went (new_field, method).
+# The fields SkyConfig had before the method objects, and where each one went (new_field, method);
+# also the flat names of method fields added since (second_order_sun_axis), so that the flat
+# layout (the planner's candidates, experiments/planner_model.py) can name them.
 _LEGACY_FIELDS = {
     "orders": ("orders", ExactOrders),
     "n_omega": ("n_omega", ExactOrders),
@@ -42,6 +44,7 @@ _LEGACY_FIELDS = {
     "second_order_species": ("species", ExactOrders),
     "phase_normalization": ("phase_normalization", ExactOrders),
     "second_order_ray_batch": ("ray_batch", ExactOrders),
+    "second_order_sun_axis": ("sun_axis", ExactOrders),
     "multiple_scattering": (None, IsotropicMultiple),
     "multiple_scattering_shape": ("table_shape", IsotropicMultiple),
     "multiple_scattering_directions": ("directions", IsotropicMultiple),
@@ -282,16 +285,20 @@ class SkyConfig:
           scattering missing: a quick look only).
         - ``"fast"``: ``IsotropicMultiple()``, 10 shells: 60 ms; 0.8 / 3.4 / 4.7 %, CIELAB ΔE
           0.3 / 0.9 / 1.4.
-        - ``"high"``: ``ExactOrders(orders=5, n_omega=15, phase_normalization=True)``: about 4 s;
-          over the planner's grid of scenes (``skyjax.plan``, ``skyjax/data/planner_model.json``;
-          worst wavelength 380-800 nm, viewer at 10 m or 10 km) median errors at most
-          1.7 % (clear day, sun >= 10°), 1.6 % (sun 0-10°), 2.7 % (aerosol up to 8x), 3.2 %
-          (twilight), 95th percentiles 4.3 / 5.2 / 33 / 16 %. Without the normalization the same
-          orders reach 95th percentiles of 280 % in aerosol-dominated skies (the energy gained at
-          each gathered scattering compounds over the orders).
-        - ``"reference"``: ``ExactOrders(orders=6, n_omega=64)``, 100 shells, fine transmittance
-          table (use it in float64): within 0.04 % (median) and 0.54 % (max) of DISORT, 0.3 % /
-          2.9 % of a spherical Monte Carlo (``experiments/results/validate_disort.json``).
+        - ``"high"``: ``ExactOrders(orders=5, n_omega=15, phase_normalization=True,
+          sun_axis="horizon")``: about 4 s; with the uniform sun axis, over the planner's grid of
+          scenes (``skyjax.plan``, ``skyjax/data/planner_model.json``; worst wavelength 380-800
+          nm, viewer at 10 m or 10 km) median errors at most 1.7 % (clear day, sun >= 10°), 1.6 %
+          (sun 0-10°), 2.7 % (aerosol up to 8x), 3.2 % (twilight, against the former reference),
+          95th percentiles 4.3 / 5.2 / 33 / 16 %. Without the normalization the same orders reach
+          95th percentiles of 280 % in aerosol-dominated skies (the energy gained at each gathered
+          scattering compounds over the orders). The horizon sun rows: in twilight (sun -3°,
+          spherical Monte Carlo) median error 0.5 % instead of 11 % (docs/accuracy.md).
+        - ``"reference"``: ``ExactOrders(orders=6, n_omega=64, sun_axis="horizon")``, 100 shells,
+          fine transmittance table (use it in float64): with the uniform sun axis within 0.04 %
+          (median) and 0.54 % (max) of DISORT, 0.3 % / 2.9 % of a spherical Monte Carlo
+          (``experiments/results/validate_disort.json``); the horizon rows leave daylight the same
+          or closer (docs/accuracy.md) and bring twilight (sun -3°) from 9.4 % to 0.7 % median.
         """
         if name not in PRESETS:
             raise ValueError(f"SkyConfig.preset name must be one of {tuple(PRESETS)}, got {name!r}")

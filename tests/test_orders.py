@@ -57,6 +57,32 @@ def test_all_orders_match_spherical_monte_carlo(x64, albedo, key):
         np.median(errors), errors.max(), errors[above].max())
 
 
+# 40-80 s (five orders' tables, twice): slow. The default run keeps the horizon sun axis in
+# twilight through the second order against the Monte Carlo's order-2 tally (test_second).
+@pytest.mark.slow
+@pytest.mark.parametrize("albedo, key", [(0.0, "a000"), (0.3, "a030")])
+def test_high_preset_in_twilight_against_the_monte_carlo(x64, albedo, key):
+    # Sun 3 deg below the horizon, Rayleigh, the 40 views at >= 1 deg (tests/data/ordinates_reference.npz;
+    # the Monte Carlo's order 1 does not depend on the ground). The "high" preset (five orders, the
+    # horizon sun axis) measured: multiply scattered light 0.99 / 1.04 / 1.01 (black ground) and
+    # 0.99 / 1.03 / 0.98 (albedo 0.3) of the Monte Carlo's orders >= 2 (median ratio, 680 / 550 /
+    # 440 nm); total radiance median error 0.53 / 0.73 %, max 7.8 / 6.6 %. With the uniform sun
+    # axis: 1.49 / 1.55 / 1.52 and 1.50 / 1.55 / 1.48, total median 11 / 12 %, max 109 / 110 %.
+    d = np.load(os.path.join(os.path.dirname(__file__), "data", "ordinates_reference.npz"))
+    atm = skyjax.Atmosphere.bruneton2017([680.0, 550.0, 440.0], aerosol_density=0.0, ground_albedo=albedo)
+    views = skyjax.direction(jnp.deg2rad(d["twilight_view_rel_azimuth_deg"]), jnp.deg2rad(d["twilight_view_elevation_deg"]))
+    sun = skyjax.sun_direction(0.0, float(d["twilight_sun_elevation_deg"]))
+    config = skyjax.SkyConfig.preset("high")
+    total = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=10.0))
+    single = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=10.0))
+    above = d["twilight_view_elevation_deg"] >= 1.0
+    reference = d[f"twilight_radiance_{key}"]
+    ratio = np.median(((total - single) / (reference - d["twilight_order1_a000"]))[above], axis=0)
+    errors = np.abs(total / reference - 1)[above]
+    assert np.all((ratio > 0.93) & (ratio < 1.1)), ratio
+    assert np.median(errors) < 0.015 and errors.max() < 0.12, (np.median(errors), errors.max())
+
+
 def test_energy_is_conserved_over_a_white_ground(x64):
     # Conservative scattering (no absorption: aerosol extinction = scattering, no ozone) over a
     # Lambertian ground of albedo 1 absorbs nothing, so in the plane-parallel limit all of the

@@ -200,6 +200,12 @@ def test_former_fields_name_the_new_spelling():
         shell_count=12, scattering=skyjax.ExactOrders(orders=4, n_omega=32, table_shape=(8, 16, 8, 8)))
     config = skyjax.SkyConfig.preset("high")
     assert skyjax.SkyConfig.from_dict(config.to_dict()) == config and hash(config) == hash(skyjax.SkyConfig.preset("high"))
+    assert config.scattering.sun_axis == "horizon" and config.to_dict()["scattering"]["sun_axis"] == "horizon"
+    # The sun axis has a flat name too (the planner's candidates are written flat).
+    flat = {"orders": 5, "n_omega": 15, "phase_normalization": True, "second_order_sun_axis": "horizon"}
+    assert skyjax.SkyConfig.from_dict(flat) == config
+    with pytest.raises(ValueError, match="second_order_sun_axis='horizon' belongs to ExactOrders"):
+        skyjax.SkyConfig.from_dict({"multiple_scattering": "isotropic", "second_order_sun_axis": "horizon"})
 
 
 def test_direction_sets_integrate_the_sphere():
