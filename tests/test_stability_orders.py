@@ -17,13 +17,19 @@ ISOTROPIC = SMALL.replace(scattering=skyjax.IsotropicMultiple(table_shape=(6, 8)
 
 
 FOURTH = with_method(SECOND, orders=4)
+# The horizon sun rows: a log, its floor and a monotone cubic across rows, and suns below the
+# lowest row (-9.9 deg for the Earth, held there).
+HORIZON = with_method(SECOND, sun_axis="horizon")
 
 
-# Four orders (72 s, mostly compiling their gradient) and the second order (57 s: a ground and a
-# space viewer compile apart, their rays' layouts differ) are marked slow; the exact orders' hard
-# cases stay in the default run through the sun near the zenith and the float32 / float64 grid.
+# Four orders (72 s, mostly compiling their gradient), the second order (57 s: a ground and a
+# space viewer compile apart, their rays' layouts differ) and the second order on the horizon sun
+# rows (96 s, most of it compiling the gradient) are marked slow; the exact orders' hard
+# cases stay in the default run through the sun near the zenith and the float32 / float64 grid,
+# the horizon rows' gradient through test_second's lookup gradient.
 @pytest.mark.parametrize("config", [pytest.param(SECOND, marks=pytest.mark.slow), ISOTROPIC,
-                                    pytest.param(FOURTH, marks=pytest.mark.slow)])
+                                    pytest.param(FOURTH, marks=pytest.mark.slow),
+                                    pytest.param(HORIZON, marks=pytest.mark.slow)], ids=["second", "isotropic", "fourth", "horizon"])
 def test_higher_orders_at_twilight_and_from_space(config):
     atm = skyjax.Atmosphere.earth()
 
@@ -45,10 +51,11 @@ def test_higher_orders_at_twilight_and_from_space(config):
 # The second order (12 s) is slow: the isotropic table keeps the check in the default run, and the
 # exact orders run in float32 there (finite, non-negative) in test_higher_orders_at_twilight_and_from_space
 # and test_exact_orders_with_the_sun_near_the_zenith_are_finite.
-@pytest.mark.parametrize("config", [pytest.param(SECOND, marks=pytest.mark.slow), ISOTROPIC], ids=["second order", "isotropic"])
+@pytest.mark.parametrize("config", [pytest.param(SECOND, marks=pytest.mark.slow), ISOTROPIC,
+                                    pytest.param(HORIZON, marks=pytest.mark.slow)], ids=["second order", "isotropic", "horizon"])
 def test_higher_orders_float32_agrees_with_float64(config):
     # Same tolerance as single scattering (1e-4 relative): the tables add interpolation, not
-    # cancellation.
+    # cancellation (the horizon rows' log and cubic: measured 4e-6).
     views = views_from_zenith_azimuth(np.array([0.0, 45.0, 85.0, 120.0])[:, None], np.array([0.0, 90.0, 180.0])[None, :])
     out = {}
     for x64 in (False, True):
