@@ -1,4 +1,5 @@
-"""Cost of the scattering orders: the paper's workload for orders 1 to 5 and the isotropic table.
+"""Cost of the scattering orders: the paper's workload for orders 1 to 5 (and 2 and 5 with the tables'
+horizon sun axis) and the isotropic table.
 
 Workload (the seed paper's): 32 x 60 sky map, 40 shells, ``n_omega`` = 15 directions, 3
 wavelengths, viewer at 10 m, sun at 10 and 60 degrees elevation (the paper took 9.5 s on a
@@ -30,6 +31,7 @@ RESULTS = os.path.join(os.path.dirname(__file__), "results", "bench_orders.json"
 VIEWER_ALTITUDE_M = 10.0
 # (case, scattering method)
 CASES = [("order 1", skyjax.SingleScattering())] + [(f"orders 1-{n}", skyjax.ExactOrders(orders=n)) for n in range(2, 6)] + [
+    (f"orders 1-{n}, horizon sun axis", skyjax.ExactOrders(orders=n, sun_axis="horizon")) for n in (2, 5)] + [
     ("all orders, isotropic table", skyjax.IsotropicMultiple())]
 
 

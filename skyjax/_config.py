@@ -297,8 +297,9 @@ class SkyConfig:
         - ``"reference"``: ``ExactOrders(orders=6, n_omega=64, sun_axis="horizon")``, 100 shells,
           fine transmittance table (use it in float64): with the uniform sun axis within 0.04 %
           (median) and 0.54 % (max) of DISORT, 0.3 % / 2.9 % of a spherical Monte Carlo
-          (``experiments/results/validate_disort.json``); the horizon rows leave daylight the same
-          or closer (docs/accuracy.md) and bring twilight (sun -3°) from 9.4 % to 0.7 % median.
+          (``experiments/results/validate_disort.json``). The horizon rows bring it closer to the
+          Monte Carlo at sun 10° (median 0.26 -> 0.14 %, max 2.4 -> 1.6 %), within 0.003 points of
+          its DISORT median, and in twilight (sun -3°) from 9.4 % to 0.7 % (docs/accuracy.md).
         """
         if name not in PRESETS:
             raise ValueError(f"SkyConfig.preset name must be one of {tuple(PRESETS)}, got {name!r}")
