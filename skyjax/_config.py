@@ -34,12 +34,15 @@ PRESETS = {
     "single": dict(scattering=SingleScattering()),
     "seed": dict(scattering=ExactOrders(orders=2, n_omega=15), shell_count=40),
     "draft": dict(scattering=SingleScattering(), shell_count=10, shell_placement="uniform"),
-    "high": dict(scattering=ExactOrders(orders=5, n_omega=15, phase_normalization=True)),
-    "reference": dict(scattering=ExactOrders(orders=6, n_omega=64), shell_count=100, transmittance_shape=(128, 256),
+    "high": dict(scattering=ExactOrders(orders=5, n_omega=15, phase_normalization=True, sun_axis="horizon")),
+    "reference": dict(scattering=ExactOrders(orders=6, n_omega=64, sun_axis="horizon"), shell_count=100,
+                      transmittance_shape=(128, 256),
                       transmittance_steps=128),
 }
 
-# The fields SkyConfig had before the method objects, and where each one went (new_field, method).
+# The fields SkyConfig had before the method objects, and where each one went (new_field, method);
+# also the flat names of method fields added since (second_order_sun_axis), so that the flat
+# layout (the planner's candidates, experiments/planner_model.py) can name them.
 _LEGACY_FIELDS = {
     "orders": ("orders", ExactOrders),
     "n_omega": ("n_omega", ExactOrders),
@@ -49,6 +52,7 @@ _LEGACY_FIELDS = {
     "second_order_species": ("species", ExactOrders),
     "phase_normalization": ("phase_normalization", ExactOrders),
     "second_order_ray_batch": ("ray_batch", ExactOrders),
+    "second_order_sun_axis": ("sun_axis", ExactOrders),
     "multiple_scattering": (None, IsotropicMultiple),
     "multiple_scattering_shape": ("table_shape", IsotropicMultiple),
     "multiple_scattering_directions": ("directions", IsotropicMultiple),
@@ -300,7 +304,7 @@ class SkyConfig:
         Measured two ways. (a) ``experiments/bench_vs_disort.py`` (results in
         ``experiments/results/bench_vs_disort.json``, docs/speed.md): relative error against the
         96-stream DISORT on six plane-parallel skies (median / p95 / max) and against a spherical
-        Monte Carlo (sun at 10°, views from the horizon up, black ground / albedo 0.3: median /
+        Monte Carlo (sun at 10°, views from 1° elevation up, black ground / albedo 0.3: median /
         p95), and the steady time of one of those skies (7371 views, 3 wavelengths, float32)
         beside DISORT-8's in the same run on a shared 2-core CPU. (b)
         ``experiments/accuracy_vs_time.py`` (``experiments/results/accuracy_vs_time.json``,
@@ -308,20 +312,23 @@ class SkyConfig:
         16 x 32 sky map for a clear noon / low sun (5°) / hazy sky, and the steady time of that map.
 
         - ``"default"``: ``SkyConfig()``, ``DiscreteOrdinates()`` (10 streams, 32 layers, 32 sun
-          rows, 40 shells): (a) DISORT 0.08 / 0.59 / 0.99 %, Monte Carlo 0.29 / 0.81 % and
-          0.40 / 0.89 %; in twilight (sun -3°, ``tests/data/ordinates_reference.npz``) median
-          0.5 %, p95 6.0 / 4.8 %; 14-22 times DISORT-8's time, 13-19 s to compile.
+          rows, 40 shells): (a) DISORT 0.064 / 0.54 / 0.77 %, Monte Carlo (views from 1° up)
+          0.48 / 1.05 % and 0.62 / 1.13 % (at the horizon itself median 1.5 %, max 2.4 %); in
+          twilight (sun -3°, ``tests/data/ordinates_reference.npz``) median 0.5 %, p95 6.0 / 4.8 %;
+          19 times DISORT-8's time (0.35 s per sky), 8-36 s to compile (quiet to loaded machine).
         - ``"fast"``: ``DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4,
-          view_grid=(16, 13))``, 10 shells, a 32 x 64 transmittance table: (a) DISORT
-          0.42 / 1.2 / 1.7 % (DISORT-8 itself: 0.32 / 1.1 / 1.5 %), Monte Carlo 0.65 / 2.9 % and
-          0.53 / 2.8 % (max 5.9 / 5.1 %); 2.5-3.6 times DISORT-8's time (0.045-0.073 s against
-          0.018-0.027 s per sky; min and median of three runs), 12-19 s to compile. The target,
-          DISORT-8's time at a median <= 2 % and p95 <= 5 %, is missed by that factor: the exact
-          single scattering of the 7371 rays alone (10 shells) takes 1.9-2.8 times DISORT-8's
-          time. Of the other candidates (``bench_vs_disort.py --candidates``), 6 streams with
-          every mode take the same time at twice the error (1.5 / 2.9 %), 4 streams 2.3-2.9 times
-          at 3.7 / 5.3 % (too inaccurate). Not for twilight: with the sun 3° below the horizon its
-          median error is 8 % (p95 10 %; the 16 sun rows and 10 shells).
+          view_grid=(16, 13), single_on_grid=True)``, 10 shells, a 32 x 64 transmittance table:
+          (a) DISORT 0.36 / 1.1 / 1.5 % (DISORT-8 itself: 0.32 / 1.1 / 1.5 %), Monte Carlo
+          0.44 / 2.7 % and 0.38 / 2.5 % (max 4.0 / 3.8 %); 0.95 times DISORT-8's time (0.017 /
+          0.018 s against 0.018 / 0.019 s per sky, min / median, one run), 13 s to compile under
+          load. No ray is traced per view: the single scattering's geometry comes from the view
+          grid (without it, the exact single scattering of the 7371 rays took 1.9-2.8 times
+          DISORT-8's time alone, and the preset 2.5-3.6 times). Of the other candidates
+          (``bench_vs_disort.py --candidates``), 6 streams with every mode take the same time at
+          twice the error, 4 streams are too inaccurate (3.7 / 5.3 %); 10 streams on the same grid
+          reach DISORT 0.20 / 0.65 / 1.38 % at 1.7 times DISORT-8's time. Not for twilight: with
+          the sun 3° below the horizon its median error is 8 % (p95 10 %; the 16 sun rows and 10
+          shells).
         - ``"single"``: ``SingleScattering()`` (``SkyConfig()``'s method in earlier versions):
           order 1 over a black ground, 40 shells: (b) 8.6 ms; 29 / 21 / 36 % too dark; (a) at 10
           shells, DISORT 15 / 35 / 40 %, Monte Carlo 19 / 41 % and 26 / 49 %.
