@@ -74,7 +74,7 @@ def test_high_preset_in_twilight_against_the_monte_carlo(x64, albedo, key):
     sun = skyjax.sun_direction(0.0, float(d["twilight_sun_elevation_deg"]))
     config = skyjax.SkyConfig.preset("high")
     total = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=10.0))
-    single = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=10.0))
+    single = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig.preset("single"), altitude_m=10.0))
     above = d["twilight_view_elevation_deg"] >= 1.0
     reference = d[f"twilight_radiance_{key}"]
     ratio = np.median(((total - single) / (reference - d["twilight_order1_a000"]))[above], axis=0)

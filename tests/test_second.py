@@ -62,7 +62,7 @@ def test_twilight_second_order_against_the_monte_carlo_order_two_tally(x64):
     sun = skyjax.sun_direction(0.0, float(d["sun_elevation_deg"]))
     config = skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=2, sun_axis="horizon"))
     both = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=10.0))
-    first = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig(), altitude_m=10.0))
+    first = np.asarray(skyjax.radiance(atm, sun, views, skyjax.SkyConfig.preset("single"), altitude_m=10.0))
     above = d["view_elevation_deg"] >= 1.0
     ratio = ((both - first) / d["order2_a000"])[above]
     median, p95 = np.median(ratio, axis=0), np.percentile(ratio, 95, axis=0)
