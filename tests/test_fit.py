@@ -196,6 +196,8 @@ def test_bad_input_is_refused_by_name(changes, words):
         assert word in str(info.value)
 
 
+# 32 s; the radiance's gradients against finite differences stay in the default run (test_gradients, test_ordinates): slow.
+@pytest.mark.slow
 def test_residual_jacobian_matches_finite_differences(x64):
     # The solver's forward-mode Jacobian of the residuals (through the isotropic multiple
     # scattering, the sun's direction and the closed-form exposure) against central differences

@@ -58,7 +58,7 @@ def _plane_parallel(wavelengths):
     return skyjax.Atmosphere.bruneton2017(wavelengths, bottom_radius_m=1e10, top_radius_m=1e10 + 1e5, ground_albedo=0.0)
 
 
-@pytest.mark.parametrize("name, sun_zenith", [("hazy", 60.0), ("reference", 30.0),
+@pytest.mark.parametrize("name, sun_zenith", [("hazy", 60.0), pytest.param("reference", 30.0, marks=pytest.mark.slow),
                                               pytest.param("reference", 0.0, marks=pytest.mark.slow),
                                               pytest.param("reference", 60.0, marks=pytest.mark.slow),
                                               pytest.param("hazy", 30.0, marks=pytest.mark.slow)])

@@ -83,6 +83,8 @@ def test_high_preset_in_twilight_against_the_monte_carlo(x64, albedo, key):
     assert np.median(errors) < 0.015 and errors.max() < 0.12, (np.median(errors), errors.max())
 
 
+# 39 s; the same conservation law is checked on DiscreteOrdinates in the default run (test_ordinates): slow.
+@pytest.mark.slow
 def test_energy_is_conserved_over_a_white_ground(x64):
     # Conservative scattering (no absorption: aerosol extinction = scattering, no ozone) over a
     # Lambertian ground of albedo 1 absorbs nothing, so in the plane-parallel limit all of the

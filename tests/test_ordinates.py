@@ -136,6 +136,8 @@ def test_hazy_sky_against_disort_needs_the_forward_peak_light():
         assert np.median(errors) < 0.002 and errors.max() < 0.012, (sun_zenith, np.median(errors), errors.max())
 
 
+# 13 s; test_atmosphere checks SkyConfig() is DiscreteOrdinates() and the Monte Carlo test its light: slow.
+@pytest.mark.slow
 def test_the_default_configuration_computes_every_order():
     # SkyConfig() (and preset "default") is the discrete-ordinate method, not single scattering:
     # its sky's multiply scattered fraction, 1 - single / total, is the Monte Carlo's (1 - order 1
@@ -267,10 +269,10 @@ def test_new_parameter_values_do_not_recompile():
     assert eqx.debug.get_num_traces(skyjax._sky.radiance_body) == before
 
 
-# The 10 m twilight and the 100 km cases (the two mappings of the sky side) run by default; the
-# 10 m daylight one is slow.
+# The 100 km case (the sky side ending at the limb) runs by default; the 10 m ones are slow.
 @pytest.mark.parametrize("altitude, sun_elevation, p95_bound, max_bound",
-                         [pytest.param(10.0, 10.0, 1e-3, 4e-3, marks=pytest.mark.slow), (10.0, -3.0, 2e-3, 6e-3),
+                         [pytest.param(10.0, 10.0, 1e-3, 4e-3, marks=pytest.mark.slow),
+                          pytest.param(10.0, -3.0, 2e-3, 6e-3, marks=pytest.mark.slow),
                           (100e3, 30.0, 6e-3, 1e-2)])
 def test_view_grid_interpolates_the_per_ray_diffuse_light(altitude, sun_elevation, p95_bound, max_bound):
     # The diffuse light on the 2 x 32 x 25 grid about the sun, interpolated, against the same
@@ -293,6 +295,8 @@ def test_view_grid_interpolates_the_per_ray_diffuse_light(altitude, sun_elevatio
     assert np.all(np.abs(grid[~lit]) <= 1e-5 * per_ray.max())  # the limb ray itself grazes the top: 3e-6
 
 
+# 17 s; the fast preset, which uses it, is checked against the Monte Carlo by default: slow.
+@pytest.mark.slow
 def test_single_scattering_on_the_view_grid():
     # single_on_grid: the single scattering's integral per scatterer (without its phase function)
     # and the ground from the grid, the phase exact per view. Against the exact per-view single
