@@ -244,7 +244,9 @@ def test_gradients_match_finite_differences(x64, field, value, step):
     np.testing.assert_allclose(grad, fd, rtol=1e-5, err_msg=field)
 
 
-@pytest.mark.parametrize("sun_elevation_deg", [-4.0, pytest.param(90.0, marks=pytest.mark.slow),
+# 61 s at -4 deg (the gradient through the view grid and the tables): every case slow; the default run
+# keeps the method's gradients against finite differences (test_gradients_match_finite_differences).
+@pytest.mark.parametrize("sun_elevation_deg", [pytest.param(-4.0, marks=pytest.mark.slow), pytest.param(90.0, marks=pytest.mark.slow),
                                                pytest.param(0.0, marks=pytest.mark.slow)])
 def test_hard_views_finite_values_and_gradients(sun_elevation_deg):
     # Float32: the horizon, the zenith and the nadir, and the sun in twilight, at the zenith (where

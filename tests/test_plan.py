@@ -61,7 +61,9 @@ def measured_errors(config, dtype, scenes, ozone_du, map_shape):
 # (metric, target): loose enough that the chosen programs stay cheap in CI (an isotropic table and
 # three exact orders), tight enough to need exact orders at two scenes, and every held-out scene
 # gets a plan. ("p95", 0.20) also holds (orders 3 to 6, 85 s: marked slow).
-CASES = [("max", 0.50), pytest.param("p95", 0.20, marks=pytest.mark.slow)]
+# 33 s each (the held-out scenes' configurations compile): slow; test_model_is_current and the
+# planner's choice tests stay in the default run.
+CASES = [pytest.param("max", 0.50, marks=pytest.mark.slow), pytest.param("p95", 0.20, marks=pytest.mark.slow)]
 
 
 @pytest.mark.parametrize("metric,target", CASES)
