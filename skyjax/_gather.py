@@ -73,6 +73,12 @@ def single_scattering_segments(atmosphere, rays: RayIntegrals, nu, scatterers, m
     return phases, jnp.sum(single_segments(rays, method, method_tables) * weights[..., None, :, :], axis=-1)
 
 
+def scattering_cosine(view_directions, sun_direction):
+    """Cosine ``[...]`` of the angle between view directions ``[..., 3]`` and the sun, clipped to
+    [-1, 1] (unit vectors' dot products overshoot by rounding)."""
+    return jnp.clip(jnp.sum(view_directions * jnp.asarray(sun_direction), axis=-1), -1.0, 1.0)
+
+
 def gather(atmosphere, transmittance, method_tables, sun_direction, view_directions, viewer_altitude_m, config,
            descending_shells: int | None = None, *, single: bool = True, diffuse: bool = True) -> ScatteringMaps:
     """All scattering maps for view directions ``[..., 3]`` (ENU unit vectors), from the tables
@@ -85,7 +91,7 @@ def gather(atmosphere, transmittance, method_tables, sun_direction, view_directi
     method = config.scattering
     rays = trace_rays(atmosphere, transmittance, sun_direction, view_directions, viewer_altitude_m, config.shells,
                       config.species, config.has("shadow"), descending_shells)
-    nu = jnp.clip(jnp.sum(view_directions * jnp.asarray(sun_direction), axis=-1), -1.0, 1.0)
+    nu = scattering_cosine(view_directions, sun_direction)
     phases, scattering = single_scattering_segments(atmosphere, rays, nu, config.scatterers, method, method_tables)
     if not single:
         scattering = jnp.zeros_like(scattering)
@@ -132,7 +138,7 @@ def radiance_for_views(atmosphere, transmittance, method_tables, sun, views, alt
         if method.single_on_grid:
             # The single scattering's geometry (per scatterer) and the ground from the grid; the
             # phase functions, which hold the aureole's peak, exact per view.
-            nu = jnp.clip(flat @ jnp.asarray(sun), -1.0, 1.0)
+            nu = scattering_cosine(flat, sun)
             phases = species_phases(atmosphere, nu, config.scatterers)  # [N, n]
             single = jnp.einsum("nlk,nk->nl", values[..., 1:-1], phases)
             return (values[..., 0] + single + values[..., -1]).reshape(*shape, -1)
@@ -241,13 +247,13 @@ def diffuse_grid_light(atmosphere, transmittance, method_tables, sun, altitude, 
     def one(view):
         rays = trace_rays(atmosphere, transmittance, sun, view, altitude, config.shells, config.species, config.has("shadow"),
                           descending_shells)
-        light = [jnp.sum(method.view_segments(atmosphere, method_tables, rays, view, sun, altitude, config), axis=-2)]
-        if method.single_on_grid:
-            geometry = jnp.sum(single_segments(rays, method, method_tables), axis=-3) * beta  # [L, n]
-            ground = method.ground_radiance(atmosphere, method_tables, rays, config) if config.has("ground") else None
-            light += [geometry, jnp.zeros_like(light[0])[:, None] if ground is None else ground[:, None]]
-            return jnp.concatenate([light[0][:, None]] + light[1:], axis=-1)
-        return light[0][:, None]
+        diffuse = jnp.sum(method.view_segments(atmosphere, method_tables, rays, view, sun, altitude, config), axis=-2)  # [L]
+        if not method.single_on_grid:
+            return diffuse[:, None]
+        geometry = jnp.sum(single_segments(rays, method, method_tables), axis=-3) * beta  # [L, n]
+        ground = method.ground_radiance(atmosphere, method_tables, rays, config) if config.has("ground") else None
+        ground = jnp.zeros_like(diffuse) if ground is None else ground  # [L]
+        return jnp.concatenate([diffuse[:, None], geometry, ground[:, None]], axis=-1)
 
     batch = method.view_ray_batch(config.ray_batch_size, grid_views.shape[0])
     out = _chunked(one, grid_views, batch)

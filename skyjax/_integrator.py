@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from ._atmosphere import extinction_per_species
 from ._rays import RaySamples, Shells, ray_samples, view_ray_columns
 from ._safe import loglinear_segment_integral
-from ._transmittance import TransmittanceTable, lookup_column_to_top, sun_visible_fraction
+from ._transmittance import TransmittanceTable, sun_illumination
 
 
 class RayIntegrals(eqx.Module):
@@ -67,9 +67,8 @@ def integrate_samples(atmosphere, table: TransmittanceTable, samples: RaySamples
     log_rho, density, column_view = view_ray_columns(atmosphere, samples, species)
     dt = jnp.diff(samples.distance_m, axis=-1)[..., None, None]  # [..., S-1, 1, 1]
     tau_view = column_view @ extinction_per_species(atmosphere, species)  # [..., S, L]
-    column_sun = lookup_column_to_top(table, atmosphere, samples.altitude_m, mu_s)  # [..., S, species]
-    tau_sun = column_sun @ extinction_per_species(atmosphere, table.species)
-    visible = sun_visible_fraction(atmosphere, samples.altitude_m, mu_s) if shadow else jnp.ones_like(mu_s)
+    # [..., S, species], [..., S, L], [..., S]
+    column_sun, tau_sun, visible = sun_illumination(atmosphere, table, samples.altitude_m, mu_s, shadow)
 
     # Log-linear segments of exp(g_s), g_s = log rho_s - tau_sun - tau_view (and without tau_sun).
     g_view = log_rho[..., None, :] - tau_view[..., :, None]  # [..., S, L, n]

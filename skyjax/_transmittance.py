@@ -125,11 +125,11 @@ def lookup_column_to_top(table: TransmittanceTable, atmosphere, altitude_m, mu):
 
 
 def sun_illumination(atmosphere, table: TransmittanceTable, altitude_m, mu_s, shadow: bool = True):
-    """Optical depth to the sun ``[..., L]`` [-] and visible fraction of the sun ``[...]`` [-] at
-    points of altitude ``h`` and sun zenith cosine ``mu_s`` (for the table's species;
-    ``shadow=False``: 1 everywhere, the planet casting no shadow)."""
+    """The sun seen from points of altitude ``h`` and sun zenith cosine ``mu_s``: column densities to
+    the top ``[..., species]`` [m] (for the table's species), optical depth to the sun ``[..., L]``
+    [-] and visible fraction of the sun's disk ``[...]`` [-] (``shadow=False``: 1 everywhere, the
+    planet casting no shadow)."""
     column = lookup_column_to_top(table, atmosphere, altitude_m, mu_s)
     tau_sun = column @ extinction_per_species(atmosphere, table.species)
-    if not shadow:
-        return tau_sun, jnp.ones_like(mu_s)
-    return tau_sun, sun_visible_fraction(atmosphere, altitude_m, mu_s)
+    visible = sun_visible_fraction(atmosphere, altitude_m, mu_s) if shadow else jnp.ones_like(mu_s)
+    return column, tau_sun, visible
