@@ -2,8 +2,8 @@
 
 The axes of the accuracy-time study that ``accuracy_vs_time.py`` and ``planner_model.py`` do not
 sweep, each against a fine version of itself on the clear-noon scene (Earth, sun 30 deg, viewer at
-10 m), with the isotropic multiple-scattering configuration (``SkyConfig.preset("fast")``'s method
-at 40 shells) unless named:
+10 m), with the isotropic multiple-scattering configuration (``SkyConfig(scattering=IsotropicMultiple())``,
+40 shells) unless named:
 
 - map resolution: a 128 x 256 equirectangular image (upper hemisphere) from ``render_image(...,
   method="map")`` at map sizes 8 x 16 .. 128 x 256, against ``method="pixel"`` (every pixel's own
@@ -157,7 +157,7 @@ def wavelength_count(rounds):
 
 def dtype_axis(rounds):
     out = []
-    for name, config in (("fast (isotropic, 10 shells)", skyjax.SkyConfig.preset("fast")),
+    for name, config in (("fast (isotropic, 10 shells)", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
                          ("isotropic, 40 shells", BASE), ("single, 40 shells", skyjax.SkyConfig(scattering=skyjax.SingleScattering()))):
         atm32 = skyjax.Atmosphere.bruneton2017()
         fn32 = views_radiance(config)
