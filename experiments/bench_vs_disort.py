@@ -22,7 +22,7 @@ from repeat to repeat; a solver's sample is its mean time per sky in that repeat
 over repeats. The machine is shared: ratios within one run hold, absolute times do not.
 Errors: median / p95 / max of the relative error against the 96-stream DISORT reference over all
 skies, views and wavelengths above. Also the gradient of ``sum(radiance)`` with respect to the
-whole Atmosphere (``eqx.filter_grad``) for the DiscreteOrdinates configurations, as a ratio to
+whole Atmosphere (``eqx.filter_grad``) for the DiscreteOrdinates configurations with a view grid, as a ratio to
 their forward time (interleaved, one sky: sun zenith 30, Rayleigh + aerosol). And, for each skyjax
 configuration, what DISORT's plane-parallel skies cannot show: its error against the spherical
 Monte Carlo of ``../shared/reference/montecarlo/`` (sun at 10 degrees, viewer at 10 m, 57 views
@@ -66,9 +66,6 @@ CONFIGS = [
     ("DiscreteOrdinates()", skyjax.SkyConfig()),
     ("DiscreteOrdinates(streams=16)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=16))),
     ("DiscreteOrdinates(single_on_grid=True)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True))),
-    ("DiscreteOrdinates(layers=16, sun_rows=16, view_grid=(16, 13), single_on_grid=True), 10 shells", skyjax.SkyConfig(
-        scattering=skyjax.DiscreteOrdinates(layers=16, sun_rows=16, view_grid=(16, 13), single_on_grid=True),
-        shell_count=10, transmittance_shape=(32, 64))),
     ("DiscreteOrdinates(view_grid=None)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(view_grid=None))),
     ("preset fast", skyjax.SkyConfig.preset("fast")),
     ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
@@ -88,12 +85,27 @@ FAST_CANDIDATES = [
         scattering=skyjax.DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(16, 13)), **_FAST)),
     ("streams 8, layers 16, sun rows 16, grid 16 x 13", skyjax.SkyConfig(
         scattering=skyjax.DiscreteOrdinates(streams=8, layers=16, sun_rows=16, view_grid=(16, 13)), **_FAST)),
-    ("streams 8, layers 16, sun rows 16, modes 4, grid 16 x 13, single on grid (preset fast)", skyjax.SkyConfig(
+    ("streams 8, layers 16, sun rows 16, modes 4, grid 16 x 13, single on grid", skyjax.SkyConfig(
         scattering=skyjax.DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(16, 13), single_on_grid=True),
         **_FAST)),
     ("streams 8, layers 16, sun rows 16, modes 4, grid 24 x 19, single on grid", skyjax.SkyConfig(
         scattering=skyjax.DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(24, 19), single_on_grid=True),
         **_FAST)),
+    ("streams 10, layers 16, sun rows 16, modes 4, grid 16 x 13, single on grid", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=10, layers=16, sun_rows=16, modes=4, view_grid=(16, 13), single_on_grid=True),
+        **_FAST)),
+    ("streams 10, layers 12, sun rows 12, modes 3, grid 16 x 13, single on grid", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=10, layers=12, sun_rows=12, modes=3, view_grid=(16, 13), single_on_grid=True),
+        **_FAST)),
+    ("streams 10, layers 12, sun rows 16, modes 2, grid 16 x 13, single on grid", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=2, view_grid=(16, 13), single_on_grid=True),
+        **_FAST)),
+    ("streams 10, layers 12, sun rows 16, modes 3, grid 16 x 13, single on grid (preset fast)", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=3, view_grid=(16, 13), single_on_grid=True),
+        **_FAST)),
+    ("streams 10, layers 12, sun rows 16, modes 3, grid 16 x 13, single on grid, 14 shells", skyjax.SkyConfig(
+        scattering=skyjax.DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=3, view_grid=(16, 13), single_on_grid=True),
+        shell_count=14, transmittance_shape=(32, 64))),
     ("SingleScattering(), 10 shells", skyjax.SkyConfig(scattering=skyjax.SingleScattering(), **_FAST)),
     ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
 ]
@@ -310,8 +322,11 @@ def main(argv=None):
     print()
     print(table(rows), flush=True)
 
+    # Gradients of the discrete-ordinate rows with a view grid (through every one of the 7371 rays,
+    # view_grid=None, reverse mode keeps each ray's samples: over 9 GB and 20 min of compiling here).
     for solver in solvers:
-        if isinstance(solver, SkyjaxSolver) and isinstance(solver.config.scattering, skyjax.DiscreteOrdinates) and not args.candidates:
+        method = solver.config.scattering if isinstance(solver, SkyjaxSolver) else None
+        if isinstance(method, skyjax.DiscreteOrdinates) and method.view_grid is not None and not args.candidates:
             g = payload["gradient"][solver.label] = gradient_timing(solver, 1 if args.quick else 2)
             print(f"{solver.label}: gradient / forward {g['ratio_median']:.2f} (median; min {g['ratio_min']:.2f}), "
                   f"first gradient call {g['first_call_s']:.1f} s, finite {g['finite']}", flush=True)

@@ -28,7 +28,7 @@ METHODS = {cls.__name__: cls for cls in (SingleScattering, IsotropicMultiple, Ex
 # has what each was measured to reach).
 PRESETS = {
     "default": dict(),
-    "fast": dict(scattering=DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4, view_grid=(16, 13),
+    "fast": dict(scattering=DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=3, view_grid=(16, 13),
                                               single_on_grid=True),
                  shell_count=10, transmittance_shape=(32, 64)),
     "single": dict(scattering=SingleScattering()),
@@ -316,19 +316,18 @@ class SkyConfig:
           0.48 / 1.05 % and 0.62 / 1.13 % (at the horizon itself median 1.5 %, max 2.4 %); in
           twilight (sun -3°, ``tests/data/ordinates_reference.npz``) median 0.5 %, p95 6.0 / 4.8 %;
           19 times DISORT-8's time (0.35 s per sky), 8-36 s to compile (quiet to loaded machine).
-        - ``"fast"``: ``DiscreteOrdinates(streams=8, layers=16, sun_rows=16, modes=4,
+        - ``"fast"``: ``DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=3,
           view_grid=(16, 13), single_on_grid=True)``, 10 shells, a 32 x 64 transmittance table:
-          (a) DISORT 0.36 / 1.1 / 1.5 % (DISORT-8 itself: 0.32 / 1.1 / 1.5 %), Monte Carlo
-          0.44 / 2.7 % and 0.38 / 2.5 % (max 4.0 / 3.8 %); 0.95 times DISORT-8's time (0.017 /
-          0.018 s against 0.018 / 0.019 s per sky, min / median, one run), 13 s to compile under
-          load. No ray is traced per view: the single scattering's geometry comes from the view
-          grid (without it, the exact single scattering of the 7371 rays took 1.9-2.8 times
-          DISORT-8's time alone, and the preset 2.5-3.6 times). Of the other candidates
-          (``bench_vs_disort.py --candidates``), 6 streams with every mode take the same time at
-          twice the error, 4 streams are too inaccurate (3.7 / 5.3 %); 10 streams on the same grid
-          reach DISORT 0.20 / 0.65 / 1.38 % at 1.7 times DISORT-8's time. Not for twilight: with
-          the sun 3° below the horizon its median error is 8 % (p95 10 %; the 16 sun rows and 10
-          shells).
+          (a) DISORT 0.21 / 0.65 / 1.3 % (DISORT-8 itself: 0.32 / 1.1 / 1.5 %), Monte Carlo
+          0.27 / 2.4 % and 0.37 / 2.3 % (max 3.5 / 3.4 %); 0.72 / 0.79 times DISORT-8's time
+          (min / median, one run of ``bench_vs_disort.py --candidates``), 4-5 s to compile. No ray
+          is traced per view: the single scattering's geometry comes from the view grid (the
+          exact single scattering of the 7371 rays alone takes 1.1 times DISORT-8's time). Of the
+          other candidates (docs/accuracy.md), 8 streams with 16 layers and 4 modes take 0.8-0.9
+          times DISORT-8's time at 0.36 / 1.1 / 1.5 %, 4 and 6 streams are less accurate for no
+          less time; ``shell_count=14`` halves the Monte Carlo's 95th percentile (1.2 %) at 0.85 /
+          0.90 times DISORT-8's time. Not for twilight: with the sun 3° below the horizon its
+          median error is 6 % (p95 8.7 %; the 16 sun rows and 10 shells).
         - ``"single"``: ``SingleScattering()`` (``SkyConfig()``'s method in earlier versions):
           order 1 over a black ground, 40 shells: (b) 8.6 ms; 29 / 21 / 36 % too dark; (a) at 10
           shells, DISORT 15 / 35 / 40 %, Monte Carlo 19 / 41 % and 26 / 49 %.

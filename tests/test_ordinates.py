@@ -175,11 +175,30 @@ def test_radiance_against_spherical_monte_carlo(albedo, key):
     assert np.median(errors) < 0.01 and np.percentile(errors, 95) < 0.03, (np.median(errors), np.percentile(errors, 95))
 
 
+def test_fast_preset_against_disort():
+    # The "fast" preset, float32, reaches DISORT-8's accuracy (median 0.32 %, max 1.53 % on the
+    # full grid) on DISORT's all-orders skies (96 streams, plane-parallel, black ground; the
+    # subset of test_radiance_against_disort). Measured on the full grid: median 0.21 %, max 1.32 %;
+    # the preset before it (8 streams, 16 layers, 4 modes) 0.36 / 1.48 %. The bounds are
+    # DISORT-8's accuracy.
+    d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
+    views = views_from_zenith_azimuth(d["view_zenith_deg"][:, None], d["rel_azimuth_deg"][None, :])
+    errors = []
+    for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
+        atm = _plane_parallel(aerosol)
+        for i, sun_zenith in enumerate(d["sun_zenith_deg"]):
+            L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 90.0 - sun_zenith), views,
+                                           skyjax.SkyConfig.preset("fast"), altitude_m=0.0))
+            errors.append(L / d[f"{name}_radiance"][:, i].transpose(1, 2, 0) - 1)
+    errors = np.abs(np.array(errors))
+    assert np.median(errors) < 0.003 and errors.max() < 0.015, (np.median(errors), errors.max())
+
+
 def test_fast_preset_against_spherical_monte_carlo():
     # The "fast" preset's target (issue of the presets: median <= 2 %, p95 <= 5 % at DISORT-8's
     # time), sun at 10 deg, views from 1 deg up, black ground and albedo 0.3. Measured: median
-    # 0.44 / 0.38 %, p95 2.7 / 2.5 %, max 4.0 / 3.8 % (8 streams, 4 modes, 10 shells, the single
-    # scattering's geometry from the 16 x 13 view grid); the bounds are the target.
+    # 0.27 / 0.37 %, p95 2.4 / 2.3 %, max 3.5 / 3.4 % (10 streams, 3 modes, 12 layers, 10 shells,
+    # the single scattering's geometry from the 16 x 13 view grid); the bounds are the target.
     d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
     above = d["mc_view_elevation_deg"] >= 1.0
     views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
