@@ -60,11 +60,15 @@ def test_four_simulated_devices_match_one(tmp_path):
         np.save({str(tmp_path / "four.npy")!r}, np.asarray(out.radiance))
         """
     )
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    # The parent's XLA flags too (tests/conftest.py's optimisation level).
+    flags = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
+    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
     result = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     four = np.load(tmp_path / "four.npy")
-    np.testing.assert_allclose(four, one, rtol=1e-6, atol=1e-14)
+    # Equal up to rounding: the sharded program is another program (measured 1.4e-6 relative at
+    # most, float32's epsilon is 1.2e-7); a wrong sun or a mixed-up batch is off by percents.
+    np.testing.assert_allclose(four, one, rtol=3e-6, atol=1e-14)
 
 
 def test_cli_batch_resumes_after_an_interrupt(tmp_path, monkeypatch):

@@ -35,6 +35,12 @@ def test_sun_elevations_and_viewer_altitudes(sun_elevation):
         assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g)), altitude
 
 
+SMALL_MULTIPLE = SMALL.replace(scattering=skyjax.IsotropicMultiple(table_shape=(6, 8), directions=8, shells=6))
+# One compiled gradient for every case (an eager jax.grad dispatched its backward pass op by op:
+# 65 programs, 44 s).
+_GRAD_SMALL_MULTIPLE = jax.jit(jax.grad(lambda a, sun: jnp.sum(skyjax.radiance(a, sun, VIEWS, SMALL_MULTIPLE))))
+
+
 @pytest.mark.parametrize(
     "change",
     [dict(aerosol_density=0.0), dict(aerosol_density=1e-6), dict(aerosol_density=10.0), dict(aerosol_density=100.0),
@@ -43,11 +49,10 @@ def test_sun_elevations_and_viewer_altitudes(sun_elevation):
 )
 def test_extreme_parameters_with_multiple_scattering(change):
     atm = skyjax.Atmosphere.earth(**change)
-    config = SMALL.replace(scattering=skyjax.IsotropicMultiple(table_shape=(6, 8), directions=8, shells=6))
     for elevation in [45.0, -0.25, -6.0]:
         sun = skyjax.sun_direction(0.0, elevation)
-        assert _finite_nonnegative(skyjax.radiance(atm, sun, VIEWS, config))
-        g = jax.grad(lambda a: jnp.sum(skyjax.radiance(a, sun, VIEWS, config)))(atm)
+        assert _finite_nonnegative(skyjax.radiance(atm, sun, VIEWS, SMALL_MULTIPLE))
+        g = _GRAD_SMALL_MULTIPLE(atm, sun)
         assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(g)), (change, elevation)
 
 
