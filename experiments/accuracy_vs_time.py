@@ -10,7 +10,8 @@ Reference: float64, ``ExactOrders(orders=6, n_omega=64)``, ``shell_count=100``, 
 (``ExactOrders(orders=7, n_omega=96)``, ``shell_count=150``) on the same scenes.
 
 Candidates (float32): single scattering and the isotropic table over shell counts and placements,
-exact orders 2, 3 and 5 over ``n_omega``, the two direction sets. Each is timed with
+exact orders 2, 3 and 5 over ``n_omega``, the two direction sets, discrete ordinates (the default,
+the ``fast`` preset, 16 streams). Each is timed with
 ``_bench.time_jitted`` on the clear-noon scene (compile apart, steady state the median of 5 calls);
 the cost of a configuration does not depend on the scene. Errors over the views and wavelengths:
 relative radiance error (median, 95th percentile, max) and CIELAB Delta E76 of the colour (CIE 1931
@@ -105,6 +106,11 @@ def candidates(quick=False):
     out.append(("orders 5, n_omega 15", "orders 5", exact(5, 15)))
     # Order 1 at 100 shells: the first order the paper's shell study subtracts.
     out.append(("single, 100 shells quadratic", "single", skyjax.SkyConfig(shell_count=100, scattering=skyjax.SingleScattering())))
+    # Every order by discrete ordinates: the default, the fast preset (and with 14 shells), 16 streams.
+    out.append(("ordinates, default (SkyConfig())", "ordinates", skyjax.SkyConfig()))
+    out.append(("ordinates, preset fast", "ordinates", skyjax.SkyConfig.preset("fast")))
+    out.append(("ordinates, preset fast, 14 shells", "ordinates", skyjax.SkyConfig.preset("fast", shell_count=14)))
+    out.append(("ordinates, 16 streams", "ordinates", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=16))))
     return out
 
 
@@ -224,7 +230,7 @@ def plot(rows, fronts, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    markers = {"single": "o", "isotropic": "s", "orders 2": "^", "orders 3": "D", "orders 5": "P"}
+    markers = {"single": "o", "isotropic": "s", "orders 2": "^", "orders 3": "D", "orders 5": "P", "ordinates": "*"}
     fig, axes = plt.subplots(1, len(SCENES), figsize=(13, 4.2), sharey=True)
     for ax, (scene, _, elevation) in zip(axes, SCENES):
         for family, marker in markers.items():

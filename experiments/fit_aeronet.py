@@ -109,7 +109,9 @@ PARAMETERS = (
     ("real_index", float(REAL_INDEX[0]), float(REAL_INDEX[-1]), 1.45),
     ("imaginary_index", 1e-4, 0.1, 0.01),
 )
-CONFIG_DO = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates())
+# Each band's 25-27 directions along their own rays: the method's view grid (2 x 32 x 25 rays,
+# interpolated) would trace 60 times as many (a scan's fit 93 -> 428 s).
+CONFIG_DO = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(view_grid=None))
 CONFIG_SS = skyjax.SkyConfig(scattering=skyjax.SingleScattering())
 
 

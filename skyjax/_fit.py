@@ -119,14 +119,16 @@ _MIN_PAD = 16  # ... and fewer samples to the next power of two, at least this
 def _model_config(config: SkyConfig, samples: int, model: str) -> SkyConfig:
     """The configuration of a fit's model. A method's view grid (``2 x rows x azimuths`` rays whose
     diffuse light is interpolated to every view) pays for itself only over more views than its
-    rays: a ``"rays"`` model of as many samples or fewer traces each sample's own ray, which is
-    exact (a scanner's 80 directions: 128 rays instead of 1600; the steady fit of a Kider scan
-    14 -> 2 s, the fitted values the same to 3 digits)."""
+    rays: a model of as many views or fewer (the padded samples of ``"rays"``, the sky map's cells
+    of ``"map"``) traces each view's own ray, which is exact (a scanner's 80 directions: 128 rays
+    instead of 1600; the steady fit of a Kider scan 14 -> 2 s, the fitted values the same to 3
+    digits)."""
     method = config.scattering
-    if model != "rays" or method.view_grid is None:
+    if method.view_grid is None:
         return config
+    views = samples if model == "rays" else config.map_shape[0] * config.map_shape[1]
     rows, azimuths = method.view_grid
-    if samples > 2 * rows * azimuths:
+    if views > 2 * rows * azimuths:
         return config
     return config.replace(scattering=dataclasses.replace(method, view_grid=None, single_on_grid=False))
 
@@ -610,8 +612,9 @@ def fit(
             ``SkyConfig(scattering=skyjax.IsotropicMultiple())`` compiles in a fraction of the
             time and needs less memory, a few per cent less accurate (``skyjax fit`` uses it, with 24
             shells, for images of many pixels); docs/fitting.md has the times of both. A method's
-            view grid is used only where the samples outnumber its rays (with fewer, each sample's
-            own ray is traced: exact and cheaper).
+            view grid is used only where the model's views (the samples, or the cells of the map
+            model's sky map) outnumber its rays; with fewer, each view's own ray is traced (exact
+            and cheaper).
         parameters: names from ``FIT_PARAMETERS`` (a tuple or a comma-separated string):
             ``aerosol_density``, ``mie_scale_height_m``, ``rayleigh_scale_height_m``,
             ``rayleigh_density``, ``mie_g``, ``ground_albedo`` (one grey value; needs multiple

@@ -349,7 +349,9 @@ class DiscreteOrdinates(ScatteringMethod):
         view_grid: (elevations on each side of the horizon, relative azimuths in [0, 180] deg) of
             the rays on which the diffuse light toward the viewer is computed and interpolated
             (``skyjax._gather.diffuse_on_grid``; the single scattering and the ground stay exact
-            per view), or None: along every view ray.
+            per view), or None: along every view ray. The grid costs ``2 x rows x azimuths`` rays
+            whatever the views: for fewer views than that (a scanner's directions), None is
+            cheaper and exact (``skyjax.fit`` makes that choice itself).
         single_on_grid: take the single scattering's geometry (per scatterer, without its phase
             function) and the ground's reflection from the view grid too, the phase functions
             exact per view: no ray is traced per view (3x faster on 7371 views; for images and

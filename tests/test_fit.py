@@ -283,12 +283,14 @@ def test_chunked_model_with_a_view_grid_equals_the_one_call():
 def test_a_fit_of_few_samples_traces_their_own_rays():
     # A view grid of 2 x 32 x 25 = 1600 rays costs more than the rays of 128 samples: the fit's
     # model traces the samples' own rays then (exact), and keeps the grid for more samples than
-    # the grid has rays, and for the map model (which reads a sky map, not rays).
+    # the grid has rays; the map model counts its sky map's cells (32 x 60 by default).
     config = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True))
     few = _fit._model_config(config, 128, "rays")
     assert few.scattering.view_grid is None and not few.scattering.single_on_grid
     assert few.replace(scattering=config.scattering) == config  # nothing else changed
     assert _fit._model_config(config, 2048, "rays") == config
     assert _fit._model_config(config, 128, "map") == config
+    small_map = config.replace(map_shape=(24, 48))
+    assert _fit._model_config(small_map, 1_000_000, "map").scattering.view_grid is None
     isotropic = skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple())
     assert _fit._model_config(isotropic, 128, "rays") == isotropic
