@@ -225,7 +225,11 @@ def paper_study(rows, radiance):
 
 
 def plot(rows, fronts, path):
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        print("matplotlib is not installed: no plot", file=sys.stderr)
+        return
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
