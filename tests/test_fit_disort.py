@@ -15,8 +15,9 @@ Measured (one fit per sun zenith): the reference sky at sun zenith 0 / 30 / 60 d
 +0.01 / +0.10 / +0.20 %, Angstrom exponent -0.009 / -0.025 / -0.035 (its aerosol is 2-5 % of the
 column, so the method's Rayleigh error, up to 0.7 % at 10 streams, moves the exponent); the hazy
 sky at 30 / 60 deg, optical depth -0.08 / -0.01 %, exponent -0.009 / -0.017 (1.3 %); residual RMS
-0.13-0.26 % of the radiance (the fit traces the 63 views' own rays, fewer than the method's view grid). Before the method added the forward peak's light to the single
-scattering (ScatteringMethod.single_segments) the hazy sky's optical depth came out +1.0 / +1.8 %.
+0.13-0.26 % of the radiance (the fit traces the 63 views' own rays, fewer than the method's view
+grid). Before the method added the forward peak's light to the single scattering
+(ScatteringMethod.single_segments) the hazy sky's optical depth came out +1.0 / +1.8 %.
 """
 
 import json
