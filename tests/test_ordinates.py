@@ -107,8 +107,14 @@ def test_radiance_against_disort(x64, streams, median_bound, max_bound):
     # 0.064 %, max 0.76 %; 16 streams median 0.014 %, max 0.074 % (0.086 % before the forward
     # peak's light was added to the single scattering; where the single scattering's
     # own quadrature, 0.05 %, takes over). The bounds are DISORT-8's and DISORT-16's accuracy.
+    errors = _disort_subset_errors(skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=streams)))
+    assert np.median(errors) < median_bound and errors.max() < max_bound, (np.median(errors), errors.max())
+
+
+def _disort_subset_errors(config):
+    """|relative error| of ``config`` against DISORT's 96-stream skies on the subset in tests/data
+    (plane-parallel, black ground; both atmospheres, every sun zenith, view and wavelength)."""
     d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
-    config = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=streams))
     views = views_from_zenith_azimuth(d["view_zenith_deg"][:, None], d["rel_azimuth_deg"][None, :])
     errors = []
     for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
@@ -116,8 +122,7 @@ def test_radiance_against_disort(x64, streams, median_bound, max_bound):
         for i, sun_zenith in enumerate(d["sun_zenith_deg"]):
             L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 90.0 - sun_zenith), views, config, altitude_m=0.0))
             errors.append(L / d[f"{name}_radiance"][:, i].transpose(1, 2, 0) - 1)
-    errors = np.abs(np.array(errors))
-    assert np.median(errors) < median_bound and errors.max() < max_bound, (np.median(errors), errors.max())
+    return np.abs(np.array(errors))
 
 
 def test_hazy_sky_against_disort_needs_the_forward_peak_light():
@@ -181,16 +186,7 @@ def test_fast_preset_against_disort():
     # subset of test_radiance_against_disort). Measured on the full grid: median 0.21 %, max 1.32 %;
     # the preset before it (8 streams, 16 layers, 4 modes) 0.36 / 1.48 %. The bounds are
     # DISORT-8's accuracy.
-    d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
-    views = views_from_zenith_azimuth(d["view_zenith_deg"][:, None], d["rel_azimuth_deg"][None, :])
-    errors = []
-    for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
-        atm = _plane_parallel(aerosol)
-        for i, sun_zenith in enumerate(d["sun_zenith_deg"]):
-            L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, 90.0 - sun_zenith), views,
-                                           skyjax.SkyConfig.preset("fast"), altitude_m=0.0))
-            errors.append(L / d[f"{name}_radiance"][:, i].transpose(1, 2, 0) - 1)
-    errors = np.abs(np.array(errors))
+    errors = _disort_subset_errors(skyjax.SkyConfig.preset("fast"))
     assert np.median(errors) < 0.003 and errors.max() < 0.015, (np.median(errors), errors.max())
 
 
