@@ -252,6 +252,9 @@ def test_float64_of_a_plan_file_is_applied(tmp_path, monkeypatch, capsys):
     assert not jax.config.jax_enable_x64  # only for the command
 
 
+# 12 s: slow. The default run keeps ozone's effect on the twilight sky (test_ozone) and the command
+# line's atmosphere options (test_aerosol_in_optical_depth_terms_reaches_the_atmosphere).
+@pytest.mark.slow
 def test_ozone_keeps_the_twilight_zenith_blue(tmp_path):
     # Sun 4 degrees below the horizon: the zenith's light crossed the ozone layer on a long slant
     # path, and ozone's Chappuis band absorbs more at 680 nm than at 440 nm (cross sections about

@@ -67,6 +67,9 @@ def test_recovers_parameters_and_exposure_from_altitude(from_altitude):
     assert r.residuals.shape == r.model.shape == VIEWS.shape[:2] + (3,)
 
 
+# 15 s: slow. The default run keeps chunks of rays equal to the one call
+# (test_chunked_model_with_a_view_grid_equals_the_one_call).
+@pytest.mark.slow
 def test_fit_in_checkpointed_chunks_of_rays_is_the_same_fit(from_altitude):
     # 512 valid rays in chunks of 100 (padded to 600), each chunk under jax.checkpoint to bound
     # the solver's memory: the rays are independent, so only float32 rounding of the fused
@@ -80,6 +83,9 @@ def test_fit_in_checkpointed_chunks_of_rays_is_the_same_fit(from_altitude):
         assert chunked.uncertainty[name] == pytest.approx(from_altitude.uncertainty[name], rel=1e-3), name
 
 
+# 13 s: slow. The default run keeps undetermined parameters flagged through the degenerate pair
+# (test_density_and_scale_height_are_degenerate_from_the_ground).
+@pytest.mark.slow
 def test_a_parameter_without_effect_is_reported_undetermined_not_converged():
     # Without aerosol the aerosol's asymmetry changes no residual: its column of the Jacobian is
     # zero, and the fit must say that the data do not determine it (while the scale height is).

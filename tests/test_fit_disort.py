@@ -59,7 +59,11 @@ def _plane_parallel(wavelengths):
     return skyjax.Atmosphere.bruneton2017(wavelengths, bottom_radius_m=1e10, top_radius_m=1e10 + 1e5, ground_albedo=0.0)
 
 
-@pytest.mark.parametrize("name, sun_zenith", [("hazy", 60.0), pytest.param("reference", 30.0, marks=pytest.mark.slow),
+# 53 s a fit (the discrete-ordinate fit's compilation, then its steps): every case slow. The default
+# run keeps the pieces: the method's radiance against DISORT (test_ordinates, the hazy sky too) and
+# the fits' recovery of the aerosol from a wrong start (test_fit_aerosol).
+@pytest.mark.parametrize("name, sun_zenith", [pytest.param("hazy", 60.0, marks=pytest.mark.slow),
+                                              pytest.param("reference", 30.0, marks=pytest.mark.slow),
                                               pytest.param("reference", 0.0, marks=pytest.mark.slow),
                                               pytest.param("reference", 60.0, marks=pytest.mark.slow),
                                               pytest.param("hazy", 30.0, marks=pytest.mark.slow)])

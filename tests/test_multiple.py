@@ -45,6 +45,9 @@ def test_against_spherical_monte_carlo(x64, albedo, key, median_bound, max_bound
     assert np.median(errors) < median_bound and errors.max() < max_bound, (np.median(errors), errors.max())
 
 
+# 10 s: slow. The default run keeps the thin-atmosphere limit for the exact second order
+# (test_second.test_second_order_grows_as_the_square_of_the_coefficients).
+@pytest.mark.slow
 def test_multiple_scattering_grows_as_the_square_of_the_coefficients(x64):
     # In the optically thin limit single scattering is linear in the scattering coefficients and
     # every higher order at least quadratic: doubling them multiplies the excess over single

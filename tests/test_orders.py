@@ -18,9 +18,10 @@ SMALL = skyjax.SkyConfig(shell_count=16, scattering=skyjax.ExactOrders(orders=3,
                                                                       shells=12))
 
 
-# 41 s in the default run: slow. The default run keeps the exact orders' accuracy against the
-# spherical Monte Carlo (test_all_orders_match_spherical_monte_carlo, same ORDERS) and the DISORT
-# data against the isotropic table (test_multiple) and single scattering (test_single).
+# 41 s in the default run: slow. The default run keeps the exact orders' second order against the
+# spherical Monte Carlo's order-2 tally (test_second), the default method's every order against
+# DISORT and the Monte Carlo (test_ordinates), and the DISORT data against the isotropic table
+# (test_multiple) and single scattering (test_single).
 @pytest.mark.slow
 def test_all_orders_match_disort_in_the_plane_parallel_limit(x64):
     # DISORT (96 streams, all orders, black ground) for sun zenith 0-60 and view zenith 0-80 deg.
@@ -39,6 +40,9 @@ def test_all_orders_match_disort_in_the_plane_parallel_limit(x64):
         assert np.median(errors) < 0.01 and errors.max() < 0.03, (name, np.median(errors), errors.max())
 
 
+# 72 s for the two grounds (64 directions, five orders' tables in float64): slow, for the same
+# reasons as the DISORT comparison above.
+@pytest.mark.slow
 @pytest.mark.parametrize("albedo, key", [(0.0, "a000"), (0.3, "a030")])
 def test_all_orders_match_spherical_monte_carlo(x64, albedo, key):
     # Spherical Earth, sun at 10 deg, views from the horizon up, black and Lambertian 0.3 ground

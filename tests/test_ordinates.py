@@ -223,6 +223,9 @@ def test_twilight_against_spherical_monte_carlo(albedo, key):
     assert np.median(errors) < 0.015 and np.percentile(errors, 95) < 0.065, (np.median(errors), np.percentile(errors, 95))
 
 
+# 25 s (two float64 programs of the default method): slow. The default run keeps delta-M's effect
+# on the hazy sky against DISORT (test_hazy_sky_against_disort_needs_the_forward_peak_light).
+@pytest.mark.slow
 def test_delta_m_limits(x64):
     # g = 0: nothing to truncate, so delta-M changes nothing. g = 0.8: the truncation moves only
     # the multiply scattered light; next to the sun the (exact) single scattering dominates and

@@ -46,6 +46,9 @@ def test_second_order_matches_the_monte_carlo_order_two_tally(x64):
     assert np.median(errors) < 0.02 and errors[high].max() < 0.13, (np.median(errors), errors[high].max())
 
 
+# 16 s: slow. The default run keeps twilight against the Monte Carlo with the default method
+# (test_ordinates.test_twilight_against_spherical_monte_carlo) and the horizon rows' lookup.
+@pytest.mark.slow
 def test_twilight_second_order_against_the_monte_carlo_order_two_tally(x64):
     # Sun 3 deg below the horizon, Rayleigh, black ground, the 40 views at >= 1 deg (the Monte
     # Carlo's order-2 tally, 1-sigma 1-3 % per view). Light at a point falls about tenfold over the

@@ -230,9 +230,10 @@ def test_single_scattering_matches_spherical_monte_carlo(x64):
     assert z.max() < 4.0, z.max()
 
 
-# Single scattering in the default run (the layout is the integrator's, shared by every method);
-# the isotropic table and ExactOrders' turned direction sets (12 and 20 s) are slow.
-@pytest.mark.parametrize("scattering", [skyjax.SingleScattering(),
+# 15 s with single scattering, 12 and 20 s with the isotropic table and ExactOrders' turned
+# direction sets: slow. The default run keeps low viewers against the Monte Carlo (at 10 m,
+# test_single_scattering_matches_spherical_monte_carlo) and their finiteness up to space.
+@pytest.mark.parametrize("scattering", [pytest.param(skyjax.SingleScattering(), marks=pytest.mark.slow),
                                         pytest.param(skyjax.IsotropicMultiple(table_shape=(16, 8), directions=8),
                                                      marks=pytest.mark.slow),
                                         pytest.param(skyjax.ExactOrders(orders=2, n_omega=6, table_shape=(6, 8, 6, 4),

@@ -26,8 +26,8 @@ HORIZON = with_method(SECOND, sun_axis="horizon")
 # space viewer compile apart, their rays' layouts differ) and the second order on the horizon sun
 # rows (96 s, most of it compiling the gradient) and the isotropic table (41 s; its twilight is
 # checked against the Monte Carlo in test_multiple) are marked slow; the exact orders' hard
-# cases stay in the default run through the sun near the zenith and the float32 / float64 grid,
-# the horizon rows' gradient through test_second's lookup gradient.
+# cases stay in the default run through the sun near the zenith, the horizon rows' gradient
+# through test_second's lookup gradient.
 @pytest.mark.parametrize("config", [pytest.param(SECOND, marks=pytest.mark.slow), pytest.param(ISOTROPIC, marks=pytest.mark.slow),
                                     pytest.param(FOURTH, marks=pytest.mark.slow),
                                     pytest.param(HORIZON, marks=pytest.mark.slow)], ids=["second", "isotropic", "fourth", "horizon"])
@@ -67,6 +67,10 @@ def test_higher_orders_float32_agrees_with_float64(config):
     assert rel.max() < 1e-4, rel.max()
 
 
+# 18 s (36 viewer and sun cases, twice): slow. The default run keeps float32 against float64 for
+# the isotropic table (above) and the gradients (test_gradients), and the hard grid's finiteness
+# (test_stability.test_sun_elevations_and_viewer_altitudes).
+@pytest.mark.slow
 def test_float32_agrees_with_float64_over_the_hard_grid():
     # Sun from 90 to -18 degrees, viewers from the ground to 1000 km, views at the horizon and
     # +-1e-4 rad around it: measured 1.6e-4 relative at most (median 2e-7) wherever the radiance

@@ -17,8 +17,9 @@ ISOTROPIC = SINGLE.replace(scattering=skyjax.IsotropicMultiple(table_shape=(8, 8
 
 
 # sky_tables keeps whatever precompute_tables builds (the exact orders' tables too) and
-# radiance_from_tables hands it to the same radiance_for_views; exact orders cost 35 s more here.
-@pytest.mark.parametrize("config", [SINGLE, ISOTROPIC], ids=["single", "isotropic"])
+# radiance_from_tables hands it to the same radiance_for_views; exact orders cost 35 s more here,
+# the isotropic table 20 s (slow: the code path is the same as single scattering's).
+@pytest.mark.parametrize("config", [SINGLE, pytest.param(ISOTROPIC, marks=pytest.mark.slow)], ids=["single", "isotropic"])
 def test_from_tables_equals_one_call(config):
     atm = skyjax.Atmosphere.earth(ground_albedo=0.3)
     tables = skyjax.sky_tables(atm, config)
