@@ -191,9 +191,6 @@ class IsotropicMultiple(ScatteringMethod):
 
 
 SECOND_ORDER_SPECIES = ("rayleigh_mie", "rayleigh")
-# View rays per chunk of the discrete-ordinate lookups: each sample interpolates a [pairs, L]
-# row of the field's moments, and in chunks this size the rows stay in cache.
-RAYS_PER_CHUNK = 16
 
 
 @dataclasses.dataclass(frozen=True)
@@ -360,6 +357,12 @@ class DiscreteOrdinates(ScatteringMethod):
             3.5 %); from 10 km in twilight p95 3 %, max 30 %; from 100 km p95 1.4 %, max 6 %; just below
             the horizon of a 10 m viewer (0.01-0.5 deg, where the rays to the ground shorten from
             57 km to 1 km) up to 15 %. Off by default.
+        ray_batch: rays (view rays, or the view grid's) whose diffuse light is looked up at once
+            (a ``lax.map`` over chunks this size). 16 keeps each chunk's rows of the field's
+            moments in cache, the fastest forward pass; reverse-mode gradients are faster in few
+            large chunks: the ``fast`` preset's gradient took 0.070 s with ``ray_batch=512`` (its
+            416 grid rays at once) against 0.141 s, its forward pass 0.022 against 0.018 s
+            (docs/speed.md).
     """
 
     streams: int = 10
@@ -369,6 +372,7 @@ class DiscreteOrdinates(ScatteringMethod):
     delta_m: bool = True
     view_grid: tuple[int, int] | None = (32, 25)
     single_on_grid: bool = False
+    ray_batch: int = 16
 
     def __post_init__(self):
         _positive_int("DiscreteOrdinates", "streams", self.streams, 2)
@@ -384,6 +388,7 @@ class DiscreteOrdinates(ScatteringMethod):
             raise ValueError(f"DiscreteOrdinates.single_on_grid must be True or False, got {self.single_on_grid!r}")
         if self.single_on_grid and self.view_grid is None:
             raise ValueError("DiscreteOrdinates.single_on_grid needs a view_grid")
+        _positive_int("DiscreteOrdinates", "ray_batch", self.ray_batch, 1)
         if self.view_grid is not None:
             object.__setattr__(self, "view_grid", _int_tuple("DiscreteOrdinates", "view_grid", self.view_grid, 2, 2,
                                                              "elevations per side of the horizon, relative azimuths"))
@@ -396,7 +401,7 @@ class DiscreteOrdinates(ScatteringMethod):
         return dict(streams=self.streams, layers=self.layers, modes=self.kept_modes)
 
     def view_ray_batch(self, requested, count):
-        return min(requested or count, RAYS_PER_CHUNK)
+        return min(requested or count, self.ray_batch)
 
     def tables(self, atmosphere, transmittance, config):
         return ordinate_tables(atmosphere, transmittance, sun_rows=self.sun_rows, delta_m=self.delta_m,

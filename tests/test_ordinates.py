@@ -353,7 +353,39 @@ def test_view_grid_gradients_are_finite_at_the_zenith():
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(grads))
 
 
+RAY_BATCH_METHOD = skyjax.DiscreteOrdinates(streams=4, layers=8, sun_rows=8, view_grid=(6, 5))
+RAY_BATCH_VIEWS = views_from_zenith_azimuth(np.array([0.0, 40.0, 70.0, 89.0, 100.0]), np.array([0.0, 45.0, 90.0, 135.0, 180.0]))
+
+
+def _ray_batch_config(batch):
+    return skyjax.SkyConfig(scattering=dataclasses.replace(RAY_BATCH_METHOD, ray_batch=batch), shell_count=12)
+
+
+def test_ray_batch_changes_only_the_order_of_the_work():
+    # The view grid's 60 rays in chunks of 7 (eight chunks and a remainder of 4) and in one: the
+    # rays are independent, so the radiance agrees to float32 rounding; a chunk dropped, repeated
+    # or misaligned would move whole grid nodes.
+    sun = skyjax.sun_direction(0.0, 25.0)
+    out = [np.asarray(skyjax.radiance(skyjax.Atmosphere.earth(), sun, RAY_BATCH_VIEWS, _ray_batch_config(b), altitude_m=10.0))
+           for b in (7, 1000)]
+    np.testing.assert_allclose(out[0], out[1], rtol=1e-5)
+
+
+# 40 s (two gradients' compilation): slow.
+@pytest.mark.slow
+def test_ray_batch_changes_only_the_order_of_the_gradient():
+    sun = skyjax.sun_direction(0.0, 25.0)
+    grads = []
+    for batch in (7, 1000):
+        config = _ray_batch_config(batch)
+        loss = lambda a: jnp.sum(skyjax.radiance(a, sun, RAY_BATCH_VIEWS, config, altitude_m=10.0))  # noqa: E731
+        grads.append(float(eqx.filter_jit(eqx.filter_grad(loss))(skyjax.Atmosphere.earth()).aerosol_density))
+    assert grads[0] == pytest.approx(grads[1], rel=1e-4) and grads[0] != 0
+
+
 def test_refuses_bad_fields():
+    with pytest.raises(ValueError, match="ray_batch"):
+        skyjax.DiscreteOrdinates(ray_batch=0)
     with pytest.raises(ValueError, match="view_grid"):
         skyjax.DiscreteOrdinates(view_grid=(1, 25))
     with pytest.raises(ValueError, match="streams must be even"):
