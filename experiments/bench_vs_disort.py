@@ -40,6 +40,7 @@ experiments/results/bench_vs_disort.json (atomically) and prints a markdown tabl
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.metadata
 import os
 import statistics
@@ -68,6 +69,11 @@ CONFIGS = [
     ("DiscreteOrdinates(single_on_grid=True)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True))),
     ("DiscreteOrdinates(view_grid=None)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(view_grid=None))),
     ("preset fast", skyjax.SkyConfig.preset("fast")),
+    # One chunk of the grid's 416 rays in place of 26 of 16: the reverse-mode gradient's choice.
+    ("preset fast, ray_batch=512", skyjax.SkyConfig.preset("fast").replace(
+        scattering=dataclasses.replace(skyjax.SkyConfig.preset("fast").scattering, ray_batch=512))),
+    ("DiscreteOrdinates(single_on_grid=True, ray_batch=2048)",
+     skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True, ray_batch=2048))),
     ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
 ]
 # The configurations tried for SkyConfig.preset("fast") (its docstring has what they reached), with
