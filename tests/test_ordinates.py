@@ -223,6 +223,23 @@ def test_twilight_against_spherical_monte_carlo(albedo, key):
     assert np.median(errors) < 0.015 and np.percentile(errors, 95) < 0.065, (np.median(errors), np.percentile(errors, 95))
 
 
+@pytest.mark.parametrize("albedo, key", [(0.0, "a000"), (0.3, "a030")])
+def test_twilight_with_64_sun_rows_within_5_percent(albedo, key):
+    # The same twilight with 64 sun rows in place of 32: the field between two rows of the table
+    # falls about exponentially with the sun's depression, and half the spacing takes the p95
+    # under the 5 % aimed at (measured against the whole Monte Carlo: 4.7 / 3.6 %, median 0.48 /
+    # 0.46 %; 48 rows 5.5 / 4.7 %, 96 rows 4.5 / 3.4 %).
+    d = np.load(os.path.join(DATA, "ordinates_reference.npz"))
+    atm = skyjax.Atmosphere.bruneton2017([680.0, 550.0, 440.0], aerosol_density=0.0, ground_albedo=albedo)
+    views = skyjax.direction(jnp.deg2rad(d["twilight_view_rel_azimuth_deg"]), jnp.deg2rad(d["twilight_view_elevation_deg"]))
+    sun = skyjax.sun_direction(0.0, float(d["twilight_sun_elevation_deg"]))
+    config = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(sun_rows=64))
+    L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=10.0))
+    above = d["twilight_view_elevation_deg"] >= 1.0
+    errors = np.abs(L / d[f"twilight_radiance_{key}"] - 1)[above]
+    assert np.median(errors) < 0.01 and np.percentile(errors, 95) < 0.05, (np.median(errors), np.percentile(errors, 95))
+
+
 # 25 s (two float64 programs of the default method): slow. The default run keeps delta-M's effect
 # on the hazy sky against DISORT (test_hazy_sky_against_disort_needs_the_forward_peak_light).
 @pytest.mark.slow
