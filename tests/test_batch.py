@@ -47,6 +47,9 @@ def test_stacked_atmospheres_and_render_batch():
         np.testing.assert_allclose(images.radiance[i], single.radiance, rtol=2e-5, atol=1e-12)
 
 
+# 14 s (a subprocess with four host devices): slow. The default run keeps the batch equal to a
+# loop of sky_map on one device (test_sky_map_batch_equals_a_loop_and_does_not_retrace).
+@pytest.mark.slow
 def test_four_simulated_devices_match_one(tmp_path):
     atm = skyjax.Atmosphere.earth()
     one = np.asarray(skyjax.sky_map_batch(atm, _suns(), CONFIG, batch_size=1).radiance)

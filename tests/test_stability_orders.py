@@ -102,6 +102,9 @@ def test_from_space_the_limb_is_bright_and_empty_space_dark():
     assert np.all(limb > 3 * nadir) and np.all(nadir > 0)
 
 
+# 17 s: slow, with the exact orders' other hard cases (above). The default run keeps the sun at the
+# zenith for the rays and the single scattering (test_stability.test_sun_elevations_and_viewer_altitudes).
+@pytest.mark.slow
 def test_exact_orders_with_the_sun_near_the_zenith_are_finite():
     # A sun within a fraction of a degree of the zenith leaves sin(sun zenith) ~ 1e-4 in float32:
     # the local frame of the gathered directions must stay a unit vector there (it did not, and
