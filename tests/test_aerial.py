@@ -28,7 +28,8 @@ def test_zero_distance_sees_no_air():
     np.testing.assert_array_equal(air.inscattered, 0.0)
 
 
-@pytest.mark.parametrize("multiple_scattering", ["none", "isotropic"])
+# The isotropic table's case (9 s) is slow; single scattering's path is the same code.
+@pytest.mark.parametrize("multiple_scattering", ["none", pytest.param("isotropic", marks=pytest.mark.slow)])
 def test_whole_ray_is_the_sky(multiple_scattering):
     # At infinite distance the path is the whole view ray: the in-scattered light is the sky's
     # radiance (single scattering, or single plus the isotropic term; without the ground's

@@ -15,6 +15,9 @@ DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_refe
 MS = skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple())
 
 
+# 11 s: slow. The default run keeps the isotropic table against the spherical Monte Carlo
+# (test_against_spherical_monte_carlo) and the default method against DISORT (test_ordinates).
+@pytest.mark.slow
 def test_against_disort_all_orders(x64):
     # DISORT's full radiance (all orders, plane-parallel, black ground). Single scattering alone is
     # 15 % low in median; the isotropic approximation was measured at 1.8 % median and 4.7 %

@@ -18,10 +18,10 @@ SMALL = skyjax.SkyConfig(shell_count=16, scattering=skyjax.ExactOrders(orders=3,
                                                                       shells=12))
 
 
-# 41 s in the default run: slow. The default run keeps the exact orders' second order against the
-# spherical Monte Carlo's order-2 tally (test_second), the default method's every order against
-# DISORT and the Monte Carlo (test_ordinates), and the DISORT data against the isotropic table
-# (test_multiple) and single scattering (test_single).
+# 41 s in the default run: slow. The default run keeps the exact orders' thin-atmosphere limit
+# (test_second) and this file's small-table checks, the default method's every order against
+# DISORT and the Monte Carlo (test_ordinates), and the DISORT data against single scattering
+# (test_single).
 @pytest.mark.slow
 def test_all_orders_match_disort_in_the_plane_parallel_limit(x64):
     # DISORT (96 streams, all orders, black ground) for sun zenith 0-60 and view zenith 0-80 deg.

@@ -30,6 +30,10 @@ DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_refe
 TWILIGHT = os.path.join(os.path.dirname(__file__), "data", "twilight_order2_reference.npz")
 
 
+# 37 s (64 directions, a 24 x 64 x 24 x 16 table, float64): slow. The default run keeps the
+# second order's thin-atmosphere limit (test_second_order_grows_as_the_square_of_the_coefficients)
+# and every order of the default method against the Monte Carlo (test_ordinates).
+@pytest.mark.slow
 def test_second_order_matches_the_monte_carlo_order_two_tally(x64):
     # Order 2 = (orders 1 + 2) - (order 1). With 64 directions (turned from sample to sample) and a
     # 24 x 64 x 24 x 16 table the measured error is 1.0 % in median and 10.9 % at most above 10

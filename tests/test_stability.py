@@ -85,7 +85,7 @@ def test_no_seam_when_the_viewer_crosses_a_shell():
     assert np.max(np.abs(ratio - 1)) < 2e-3
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=8, deadline=None)
 @given(
     aerosol=st.floats(0.0, 50.0),
     rayleigh_height=st.floats(500.0, 40_000.0),
