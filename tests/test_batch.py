@@ -33,6 +33,9 @@ def test_sky_map_batch_equals_a_loop_and_does_not_retrace():
     assert batch_trace_count() == before
 
 
+# 16 s: slow. The default run keeps a batch over suns equal to a loop
+# (test_sky_map_batch_equals_a_loop_and_does_not_retrace).
+@pytest.mark.slow
 def test_stacked_atmospheres_and_render_batch():
     densities = [0.0, 0.5, 1.0, 2.0, 4.0, 8.0]
     atms = [skyjax.Atmosphere.earth(aerosol_density=d) for d in densities]

@@ -30,6 +30,9 @@ def test_render_with_no_options_writes_exr_and_png(tmp_path, monkeypatch, capsys
     assert "wrote sky.exr" in capsys.readouterr().out
 
 
+# 16 s: slow. The default run keeps render from a plan file and at float64 (below); the library's
+# fisheye projection in test_image and its spectral colour in test_colour.
+@pytest.mark.slow
 def test_render_fisheye_spectral(tmp_path):
     out = tmp_path / "f.exr"
     assert main(["render", "--projection", "fisheye", "--height", "24", "--wavelengths", "spectral:8",

@@ -295,6 +295,9 @@ def test_hard_views_finite_values_and_gradients(sun_elevation_deg):
     assert all(np.all(np.isfinite(np.asarray(g))) for g in jax.tree_util.tree_leaves(grads))
 
 
+# 8 s: slow. The default run keeps the same property for the rays (test_single) and the fits
+# (test_fit.test_new_data_and_start_values_do_not_recompile).
+@pytest.mark.slow
 def test_new_parameter_values_do_not_recompile():
     config = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=4, layers=8, sun_rows=8), shell_count=12)
     views = views_from_zenith_azimuth(np.array([30.0]), np.array([0.0]))
