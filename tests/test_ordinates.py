@@ -309,11 +309,12 @@ def test_new_parameter_values_do_not_recompile():
     assert eqx.debug.get_num_traces(skyjax._sky.radiance_body) == before
 
 
-# The 100 km case (the sky side ending at the limb) runs by default; the 10 m ones are slow.
+# 15 s a case: slow. The default run keeps the grid's light against DISORT and the Monte Carlo from
+# the ground (above).
 @pytest.mark.parametrize("altitude, sun_elevation, p95_bound, max_bound",
                          [pytest.param(10.0, 10.0, 1e-3, 4e-3, marks=pytest.mark.slow),
                           pytest.param(10.0, -3.0, 2e-3, 6e-3, marks=pytest.mark.slow),
-                          (100e3, 30.0, 6e-3, 1e-2)])
+                          pytest.param(100e3, 30.0, 6e-3, 1e-2, marks=pytest.mark.slow)])
 def test_view_grid_interpolates_the_per_ray_diffuse_light(altitude, sun_elevation, p95_bound, max_bound):
     # The diffuse light on the 2 x 32 x 25 grid about the sun, interpolated, against the same
     # light computed along every view ray (the single scattering and the ground are exact in both).

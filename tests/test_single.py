@@ -141,6 +141,9 @@ def test_new_sun_or_aerosol_density_does_not_retrace():
     assert eqx.debug.get_num_traces(sky_map_body) == before + 1  # a new static config does compile
 
 
+# 13 s: slow. The default run keeps sky_map against the pixel-exact image (test_image) and against
+# its own batch (test_batch).
+@pytest.mark.slow
 def test_radiance_equals_sky_map_on_its_grid():
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(200.0, 15.0)

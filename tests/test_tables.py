@@ -52,9 +52,10 @@ def test_tables_are_built_once_and_new_suns_do_not_recompile():
     assert after["radiance_body"] == before["radiance_body"]
 
 
-# The single-scattering configuration (its transmittance table depends on the aerosol) keeps the
-# check in the default run; through the isotropic table too it costs 22 s: slow.
-@pytest.mark.parametrize("config", [SINGLE, pytest.param(ISOTROPIC, marks=pytest.mark.slow)], ids=["single", "isotropic"])
+# 11 s with single scattering, 22 s through the isotropic table: slow. The default run keeps the
+# tables' radiance equal to the one call's (test_from_tables_equals_one_call).
+@pytest.mark.parametrize("config", [pytest.param(SINGLE, marks=pytest.mark.slow), pytest.param(ISOTROPIC, marks=pytest.mark.slow)],
+                         ids=["single", "isotropic"])
 def test_gradient_through_the_tables_equals_the_one_call_gradient(config):
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(0.0, 15.0)
