@@ -63,15 +63,15 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_OUT = os.path.join(ROOT, "experiments", "results", "bench_vs_disort.json")
 DEFAULT_REFERENCE = os.path.join(ROOT, "..", "shared", "reference")
 
+FAST_PRESET = skyjax.SkyConfig.preset("fast")
 CONFIGS = [
     ("DiscreteOrdinates()", skyjax.SkyConfig()),
     ("DiscreteOrdinates(streams=16)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=16))),
     ("DiscreteOrdinates(single_on_grid=True)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True))),
     ("DiscreteOrdinates(view_grid=None)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(view_grid=None))),
-    ("preset fast", skyjax.SkyConfig.preset("fast")),
+    ("preset fast", FAST_PRESET),
     # One chunk of the grid's 416 rays in place of 26 of 16: the reverse-mode gradient's choice.
-    ("preset fast, ray_batch=512", skyjax.SkyConfig.preset("fast").replace(
-        scattering=dataclasses.replace(skyjax.SkyConfig.preset("fast").scattering, ray_batch=512))),
+    ("preset fast, ray_batch=512", FAST_PRESET.replace(scattering=dataclasses.replace(FAST_PRESET.scattering, ray_batch=512))),
     ("DiscreteOrdinates(single_on_grid=True, ray_batch=2048)",
      skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True, ray_batch=2048))),
     ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),

@@ -62,11 +62,9 @@ def _plane_parallel(wavelengths):
 # 53 s a fit (the discrete-ordinate fit's compilation, then its steps): every case slow. The default
 # run keeps the pieces: the method's radiance against DISORT (test_ordinates, the hazy sky too) and
 # the fits' recovery of the aerosol from a wrong start (test_fit_aerosol).
-@pytest.mark.parametrize("name, sun_zenith", [pytest.param("hazy", 60.0, marks=pytest.mark.slow),
-                                              pytest.param("reference", 30.0, marks=pytest.mark.slow),
-                                              pytest.param("reference", 0.0, marks=pytest.mark.slow),
-                                              pytest.param("reference", 60.0, marks=pytest.mark.slow),
-                                              pytest.param("hazy", 30.0, marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("name, sun_zenith", [("hazy", 60.0), ("reference", 30.0), ("reference", 0.0), ("reference", 60.0),
+                                              ("hazy", 30.0)])
 def test_aerosol_is_recovered_from_a_disort_sky(name, sun_zenith):
     wavelengths, sun_zeniths, radiance, views, aod, alpha = _sky(name)
     atmosphere = _plane_parallel(wavelengths)

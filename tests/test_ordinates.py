@@ -205,6 +205,17 @@ def test_fast_preset_against_spherical_monte_carlo():
         assert np.median(errors) < 0.02 and np.percentile(errors, 95) < 0.05, (key, np.median(errors), np.percentile(errors, 95))
 
 
+def _twilight_errors(config, albedo, key):
+    """|relative error| of ``config`` against the Monte Carlo's twilight (sun 3 deg below the
+    horizon, Rayleigh, viewer at 10 m) at its views from 1 deg up."""
+    d = np.load(os.path.join(DATA, "ordinates_reference.npz"))
+    atm = skyjax.Atmosphere.bruneton2017([680.0, 550.0, 440.0], aerosol_density=0.0, ground_albedo=albedo)
+    views = skyjax.direction(jnp.deg2rad(d["twilight_view_rel_azimuth_deg"]), jnp.deg2rad(d["twilight_view_elevation_deg"]))
+    sun = skyjax.sun_direction(0.0, float(d["twilight_sun_elevation_deg"]))
+    L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=10.0))
+    return np.abs(L / d[f"twilight_radiance_{key}"] - 1)[d["twilight_view_elevation_deg"] >= 1.0]
+
+
 @pytest.mark.parametrize("albedo, key", [(0.0, "a000"), (0.3, "a030")])
 def test_twilight_against_spherical_monte_carlo(albedo, key):
     # The sun 3 deg below the horizon, Rayleigh only: the viewer in the planet's shadow, a quarter
@@ -213,13 +224,7 @@ def test_twilight_against_spherical_monte_carlo(albedo, key):
     # sunlit air the column approximation does not see). Before the level and sun-row placement
     # of the method's tables was fitted to twilight, the multiply scattered light was 35 % too
     # bright at 440 nm (median 4.8 %, p95 33 %).
-    d = np.load(os.path.join(DATA, "ordinates_reference.npz"))
-    atm = skyjax.Atmosphere.bruneton2017([680.0, 550.0, 440.0], aerosol_density=0.0, ground_albedo=albedo)
-    views = skyjax.direction(jnp.deg2rad(d["twilight_view_rel_azimuth_deg"]), jnp.deg2rad(d["twilight_view_elevation_deg"]))
-    sun = skyjax.sun_direction(0.0, float(d["twilight_sun_elevation_deg"]))
-    L = np.asarray(skyjax.radiance(atm, sun, views, DO, altitude_m=10.0))
-    above = d["twilight_view_elevation_deg"] >= 1.0
-    errors = np.abs(L / d[f"twilight_radiance_{key}"] - 1)[above]
+    errors = _twilight_errors(DO, albedo, key)
     assert np.median(errors) < 0.015 and np.percentile(errors, 95) < 0.065, (np.median(errors), np.percentile(errors, 95))
 
 
@@ -229,14 +234,7 @@ def test_twilight_with_64_sun_rows_within_5_percent(albedo, key):
     # falls about exponentially with the sun's depression, and half the spacing takes the p95
     # under the 5 % aimed at (measured against the whole Monte Carlo: 4.7 / 3.6 %, median 0.48 /
     # 0.46 %; 48 rows 5.5 / 4.7 %, 96 rows 4.5 / 3.4 %).
-    d = np.load(os.path.join(DATA, "ordinates_reference.npz"))
-    atm = skyjax.Atmosphere.bruneton2017([680.0, 550.0, 440.0], aerosol_density=0.0, ground_albedo=albedo)
-    views = skyjax.direction(jnp.deg2rad(d["twilight_view_rel_azimuth_deg"]), jnp.deg2rad(d["twilight_view_elevation_deg"]))
-    sun = skyjax.sun_direction(0.0, float(d["twilight_sun_elevation_deg"]))
-    config = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(sun_rows=64))
-    L = np.asarray(skyjax.radiance(atm, sun, views, config, altitude_m=10.0))
-    above = d["twilight_view_elevation_deg"] >= 1.0
-    errors = np.abs(L / d[f"twilight_radiance_{key}"] - 1)[above]
+    errors = _twilight_errors(skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(sun_rows=64)), albedo, key)
     assert np.median(errors) < 0.01 and np.percentile(errors, 95) < 0.05, (np.median(errors), np.percentile(errors, 95))
 
 
@@ -311,10 +309,9 @@ def test_new_parameter_values_do_not_recompile():
 
 # 15 s a case: slow. The default run keeps the grid's light against DISORT and the Monte Carlo from
 # the ground (above).
+@pytest.mark.slow
 @pytest.mark.parametrize("altitude, sun_elevation, p95_bound, max_bound",
-                         [pytest.param(10.0, 10.0, 1e-3, 4e-3, marks=pytest.mark.slow),
-                          pytest.param(10.0, -3.0, 2e-3, 6e-3, marks=pytest.mark.slow),
-                          pytest.param(100e3, 30.0, 6e-3, 1e-2, marks=pytest.mark.slow)])
+                         [(10.0, 10.0, 1e-3, 4e-3), (10.0, -3.0, 2e-3, 6e-3), (100e3, 30.0, 6e-3, 1e-2)])
 def test_view_grid_interpolates_the_per_ray_diffuse_light(altitude, sun_elevation, p95_bound, max_bound):
     # The diffuse light on the 2 x 32 x 25 grid about the sun, interpolated, against the same
     # light computed along every view ray (the single scattering and the ground are exact in both).

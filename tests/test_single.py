@@ -236,11 +236,9 @@ def test_single_scattering_matches_spherical_monte_carlo(x64):
 # 15 s with single scattering, 12 and 20 s with the isotropic table and ExactOrders' turned
 # direction sets: slow. The default run keeps low viewers against the Monte Carlo (at 10 m,
 # test_single_scattering_matches_spherical_monte_carlo) and their finiteness up to space.
-@pytest.mark.parametrize("scattering", [pytest.param(skyjax.SingleScattering(), marks=pytest.mark.slow),
-                                        pytest.param(skyjax.IsotropicMultiple(table_shape=(16, 8), directions=8),
-                                                     marks=pytest.mark.slow),
-                                        pytest.param(skyjax.ExactOrders(orders=2, n_omega=6, table_shape=(6, 8, 6, 4),
-                                                                        shells=6), marks=pytest.mark.slow)],
+@pytest.mark.slow
+@pytest.mark.parametrize("scattering", [skyjax.SingleScattering(), skyjax.IsotropicMultiple(table_shape=(16, 8), directions=8),
+                                        skyjax.ExactOrders(orders=2, n_omega=6, table_shape=(6, 8, 6, 4), shells=6)],
                          ids=["single", "isotropic", "exact-orders"])
 def test_fewer_descending_slots_for_a_low_viewer_change_no_radiance(scattering):
     # A viewer below shell k crosses only shells 0..k-1 on the way down; the entry points trace its

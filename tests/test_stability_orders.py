@@ -25,9 +25,9 @@ HORIZON = with_method(SECOND, sun_axis="horizon")
 # Four orders (72 s, mostly compiling their gradient), the second order (57 s: a ground and a
 # space viewer compile apart, their rays' layouts differ) and the second order on the horizon sun
 # rows (96 s, most of it compiling the gradient) and the isotropic table (41 s; its twilight is
-# checked against the Monte Carlo in test_multiple) are marked slow; the exact orders' hard
-# cases stay in the default run through the sun near the zenith, the horizon rows' gradient
-# through test_second's lookup gradient.
+# checked against the Monte Carlo in test_multiple) are marked slow, as is the exact orders' sun
+# near the zenith (below); the default run keeps the horizon rows' gradient through
+# test_second's lookup gradient.
 @pytest.mark.parametrize("config", [pytest.param(SECOND, marks=pytest.mark.slow), pytest.param(ISOTROPIC, marks=pytest.mark.slow),
                                     pytest.param(FOURTH, marks=pytest.mark.slow),
                                     pytest.param(HORIZON, marks=pytest.mark.slow)], ids=["second", "isotropic", "fourth", "horizon"])

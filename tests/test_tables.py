@@ -54,8 +54,8 @@ def test_tables_are_built_once_and_new_suns_do_not_recompile():
 
 # 11 s with single scattering, 22 s through the isotropic table: slow. The default run keeps the
 # tables' radiance equal to the one call's (test_from_tables_equals_one_call).
-@pytest.mark.parametrize("config", [pytest.param(SINGLE, marks=pytest.mark.slow), pytest.param(ISOTROPIC, marks=pytest.mark.slow)],
-                         ids=["single", "isotropic"])
+@pytest.mark.slow
+@pytest.mark.parametrize("config", [SINGLE, ISOTROPIC], ids=["single", "isotropic"])
 def test_gradient_through_the_tables_equals_the_one_call_gradient(config):
     atm = skyjax.Atmosphere.earth()
     sun = skyjax.sun_direction(0.0, 15.0)
