@@ -51,9 +51,10 @@ height of thousands of kilometres). Such values are not results; the table says 
 
 Compilation. The whole solve (the residual, the optimistix loop and the final Jacobian) is one
 ``eqx.filter_jit`` function of the data arrays: new data, start values or masks of the same padded
-size reuse the compiled program (the valid samples are packed and padded: to the next power of
-two, at least ``_MIN_PAD``, up to ``_PAD``, then to a multiple of ``_PAD``; every padded sample
-costs a traced ray, so a scanner's 80 directions are not traced as 512). A new configuration,
+size reuse the compiled program (the valid samples are packed and padded as
+:func:`skyjax.radiance` pads its views, ``skyjax._sky.padded_view_count``: to the next power of
+two, at least 16, up to 512, then to a multiple of 512; every padded sample costs a traced ray,
+so a scanner's 80 directions are not traced as 512). A new configuration,
 parameter list, loss, solver or ``max_steps`` compiles anew.
 """
 
@@ -85,8 +86,8 @@ from ._config import SkyConfig
 from ._geometry import direction
 from ._image import projection_directions
 from ._safe import safe_divide
-from ._sky import (SkyMap, check_solar_irradiance, check_types, counted, map_directions, sample_sky_map, sky_tables_pure,
-                   tables_grid_light, tables_radiance, to_units)
+from ._sky import (SkyMap, check_solar_irradiance, check_types, counted, map_directions, padded_view_count, sample_sky_map,
+                   sky_tables_pure, tables_grid_light, tables_radiance, to_units)
 
 # Atmosphere fields that can be fitted, with their coordinate map.
 _POSITIVE = ("aerosol_density", "mie_scale_height_m", "rayleigh_scale_height_m", "rayleigh_density", "aod_550")
@@ -112,8 +113,6 @@ CORRELATION_LIMIT = 0.95
 UNDETERMINED_SIGMA = 1.0  # log or logit coordinates: not known to within a factor e
 UNDETERMINED_SIGMA_DEG = 10.0  # sun angles [deg]
 RUNAWAY_LOG_FACTOR = math.log(1000.0)  # a positive parameter that moved a factor 1000 from its start
-_PAD = 512  # valid samples are padded to a multiple of this (fewer recompiles for new masks) ...
-_MIN_PAD = 16  # ... and fewer samples to the next power of two, at least this
 
 
 def _model_config(config: SkyConfig, samples: int, model: str) -> SkyConfig:
@@ -131,15 +130,6 @@ def _model_config(config: SkyConfig, samples: int, model: str) -> SkyConfig:
     if views > 2 * rows * azimuths:
         return config
     return config.replace(scattering=dataclasses.replace(method, view_grid=None, single_on_grid=False))
-
-
-def _padded_count(count: int) -> int:
-    """Samples after padding: the next power of two (at least ``_MIN_PAD``) up to ``_PAD``, then the
-    next multiple of ``_PAD`` (few sizes, so new masks seldom recompile; small data sets are not
-    traced as ``_PAD`` rays)."""
-    if count <= _PAD:
-        return max(_MIN_PAD, 1 << max(count - 1, 0).bit_length())
-    return int(math.ceil(count / _PAD) * _PAD)
 
 
 class FitError(RuntimeError):
@@ -735,12 +725,12 @@ def fit(
     if exposure == "per_channel" and np.any(valid.reshape(-1, channels).sum(axis=0) == 0):
         raise ValueError("exposure='per_channel' needs valid values in every channel")
 
-    # Pack the samples with at least one valid channel, padded (_padded_count).
+    # Pack the samples with at least one valid channel, padded (padded_view_count).
     flat_views = views.reshape(-1, 3)
     flat_data = data.reshape(-1, channels)
     flat_valid = valid.reshape(-1, channels)
     rows = np.flatnonzero(flat_valid.any(axis=1))
-    padded = _padded_count(len(rows))
+    padded = padded_view_count(len(rows))
     pad = padded - len(rows)
     config = _model_config(config, padded, model)
     unit_views = flat_views[rows] / norms.reshape(-1)[rows, None]

@@ -183,6 +183,21 @@ def sky_map(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig
     return _sky_map(atmosphere, sun, altitude, config, units, view_shell_bound(atmosphere, altitude, config))
 
 
+# View counts are padded to few sizes before the compiled program (radiance, skyjax.fit): the
+# next power of two, at least VIEW_PAD_MIN, up to VIEW_PAD, then the next multiple of VIEW_PAD.
+VIEW_PAD = 512
+VIEW_PAD_MIN = 16
+
+
+def padded_view_count(count: int) -> int:
+    """Views after padding (:data:`VIEW_PAD`): a new number of views seldom compiles a new
+    program, and a few views are not traced as ``VIEW_PAD`` rays (at most twice as many rays
+    below ``VIEW_PAD``, at most ``VIEW_PAD - 1`` more above)."""
+    if count <= VIEW_PAD:
+        return max(VIEW_PAD_MIN, 1 << max(count - 1, 0).bit_length())
+    return -(-count // VIEW_PAD) * VIEW_PAD
+
+
 @counted
 def radiance_body(atmosphere, sun, views, altitude, config, units, descending_shells=None):
     return to_units(tables_radiance(sky_tables_pure(atmosphere, config), sun, views, altitude, descending_shells),
@@ -195,11 +210,19 @@ def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: Sky
     (normalised here).
 
     Computed ray by ray (no interpolation from a map), in chunks of ``config.ray_batch_size`` rays.
-    Same units and arguments as :func:`sky_map`.
+    Same units and arguments as :func:`sky_map`. The views are flattened and padded with copies
+    of the last (:func:`padded_view_count`), so that a new number of views seldom compiles anew.
     """
     atmosphere, sun, altitude = check_inputs(atmosphere, sun_direction, altitude_m, config, units)
     views = checked_views(view_directions, sun.dtype)
-    return _radiance(atmosphere, sun, views, altitude, config, units, view_shell_bound(atmosphere, altitude, config))
+    shape = views.shape[:-1]
+    flat = views.reshape(-1, 3)
+    count = flat.shape[0]
+    padded = padded_view_count(count)
+    if padded > count:
+        flat = jnp.concatenate([flat, jnp.broadcast_to(flat[-1:], (padded - count, 3))])
+    out = _radiance(atmosphere, sun, flat, altitude, config, units, view_shell_bound(atmosphere, altitude, config))
+    return out[:count].reshape(shape + out.shape[-1:])
 
 
 @eqx.filter_jit

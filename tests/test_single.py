@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import skyjax
-from skyjax._sky import sky_map_body
+from skyjax._sky import padded_view_count, radiance_body, sky_map_body
 
 from conftest import alien_atmosphere
 from helpers import central_difference, views_from_zenith_azimuth
@@ -139,6 +139,23 @@ def test_new_sun_or_aerosol_density_does_not_retrace():
     assert eqx.debug.get_num_traces(sky_map_body) == before
     skyjax.sky_map(atm, skyjax.sun_direction(0.0, 30.0), config.replace(shell_count=11))
     assert eqx.debug.get_num_traces(sky_map_body) == before + 1  # a new static config does compile
+
+
+def test_a_new_number_of_views_seldom_compiles_and_the_padding_changes_no_view():
+    # 33..64 views are one program (padded to 64 with copies of the last view); each view's
+    # radiance is its own ray's whatever the views around it.
+    assert [padded_view_count(n) for n in (1, 16, 17, 64, 65, 512, 513, 7371)] == [16, 16, 32, 64, 128, 512, 1024, 7680]
+    atm = skyjax.Atmosphere.earth()
+    sun = skyjax.sun_direction(30.0, 20.0)
+    config = SINGLE.replace(shell_count=10)
+    views = views_from_zenith_azimuth(np.linspace(0.0, 95.0, 64), np.linspace(0.0, 350.0, 64))
+    full = np.asarray(skyjax.radiance(atm, sun, views, config))
+    before = eqx.debug.get_num_traces(radiance_body)
+    for count in (33, 50, 64):
+        part = skyjax.radiance(atm, sun, views[:count].reshape(-1, 1, 3), config)
+        assert part.shape == (count, 1, 3)
+        np.testing.assert_allclose(np.asarray(part)[:, 0], full[:count], rtol=1e-6)
+    assert eqx.debug.get_num_traces(radiance_body) == before
 
 
 # 13 s: slow. The default run keeps sky_map against the pixel-exact image (test_image) and against
