@@ -29,7 +29,7 @@ METHODS = {cls.__name__: cls for cls in (SingleScattering, IsotropicMultiple, Ex
 PRESETS = {
     "default": dict(),
     "fast": dict(scattering=DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=3, view_grid=(16, 13),
-                                              single_on_grid=True),
+                                              single_on_grid=True, twilight_share=0.0),
                  shell_count=10, transmittance_shape=(32, 64)),
     "single": dict(scattering=SingleScattering()),
     "seed": dict(scattering=ExactOrders(orders=2, n_omega=15), shell_count=40),

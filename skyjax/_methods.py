@@ -340,7 +340,7 @@ class DiscreteOrdinates(ScatteringMethod):
         layers: layers of the column, at equal steps of molecular optical depth.
         sun_rows: sun elevations of the table, from 2 degrees below the one at which the top of the
             atmosphere enters the planet's shadow (-9.9 for the Earth) to 90, denser toward the
-            horizon and below it.
+            horizon and below it (the share ``twilight_share`` of them drawn toward civil twilight).
         modes: azimuthal Fourier modes kept (None: all ``streams`` of them).
         delta_m: delta-M scaling of each scatterer's forward peak (Wiscombe 1977).
         view_grid: (elevations on each side of the horizon, relative azimuths in [0, 180] deg) of
@@ -363,6 +363,12 @@ class DiscreteOrdinates(ScatteringMethod):
             large chunks: the ``fast`` preset's gradient took 0.070 s with ``ray_batch=512`` (its
             416 grid rays at once) against 0.141 s, its forward pass 0.022 against 0.018 s
             (docs/speed.md).
+        twilight_share: the share of the sun rows drawn toward civil twilight (a normal
+            distribution of the sun's elevation about 3 degrees below the horizon, 5 degrees wide;
+            :func:`skyjax._sun_rows.sun_row_elevations`), in [0, 1). The light at a point falls
+            tenfold every few degrees there: with 32 rows and no share, the twilight sky (sun at
+            -3 deg) was 6.0 % off at its p95 against a spherical Monte Carlo; with 0.45, 4.6 %
+            (docs/accuracy.md). 0 for the quadratic map alone (few rows: ``fast``'s 16).
     """
 
     streams: int = 10
@@ -373,6 +379,7 @@ class DiscreteOrdinates(ScatteringMethod):
     view_grid: tuple[int, int] | None = (32, 25)
     single_on_grid: bool = False
     ray_batch: int = 16
+    twilight_share: float = 0.45
 
     def __post_init__(self):
         _positive_int("DiscreteOrdinates", "streams", self.streams, 2)
@@ -389,6 +396,10 @@ class DiscreteOrdinates(ScatteringMethod):
         if self.single_on_grid and self.view_grid is None:
             raise ValueError("DiscreteOrdinates.single_on_grid needs a view_grid")
         _positive_int("DiscreteOrdinates", "ray_batch", self.ray_batch, 1)
+        share = self.twilight_share
+        if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0.0 <= share < 1.0:
+            raise ValueError(f"DiscreteOrdinates.twilight_share must be a number in [0, 1), got {share!r}")
+        object.__setattr__(self, "twilight_share", float(share))
         if self.view_grid is not None:
             object.__setattr__(self, "view_grid", _int_tuple("DiscreteOrdinates", "view_grid", self.view_grid, 2, 2,
                                                              "elevations per side of the horizon, relative azimuths"))
@@ -404,8 +415,8 @@ class DiscreteOrdinates(ScatteringMethod):
         return min(requested or count, self.ray_batch)
 
     def tables(self, atmosphere, transmittance, config):
-        return ordinate_tables(atmosphere, transmittance, sun_rows=self.sun_rows, delta_m=self.delta_m,
-                               species=config.species, scatterers=config.scatterers, ground=config.has("ground"),
+        return ordinate_tables(atmosphere, transmittance, sun_rows=self.sun_rows, twilight_share=self.twilight_share,
+                               delta_m=self.delta_m, species=config.species, scatterers=config.scatterers, ground=config.has("ground"),
                                shadow=config.has("shadow"), **self._sizes())
 
     def view_segments(self, atmosphere, tables, rays, views, sun, altitude, config):

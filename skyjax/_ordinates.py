@@ -53,6 +53,7 @@ from ._integrator import RayIntegrals
 from ._phase import species_phases
 from ._rays import segment_columns, sun_visible_fraction
 from ._safe import exprel_nonpositive, loglinear_segment_integral, safe_divide
+from ._sun_rows import hermite_log_rows, log_row_slopes, log_rows
 from ._sun_rows import lowest_sun_elevation as lowest_sun_elevation
 from ._sun_rows import sun_row_coordinate as sun_row_coordinate
 from ._sun_rows import sun_row_elevations as sun_row_elevations
@@ -184,12 +185,15 @@ class OrdinateTables(eqx.Module):
         top_exitance: ``[N_sun, L]``: the upward flux leaving the top of the column, per unit
             solar irradiance (the planetary albedo times the sun's zenith cosine).
         optics: the scaled optics (:class:`ScaledOptics`).
+        twilight_share: the share of the sun rows drawn toward civil twilight
+            (:func:`~skyjax._sun_rows.sun_row_elevations`; static).
     """
 
     intensity_moments: jax.Array
     ground_irradiance: jax.Array
     top_exitance: jax.Array
     optics: ScaledOptics
+    twilight_share: float = eqx.field(static=True, default=0.0)
 
 
 def mode_degree_pairs(streams: int, modes: int):
@@ -199,8 +203,10 @@ def mode_degree_pairs(streams: int, modes: int):
 
 
 def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: int, layers: int, sun_rows: int,
-                    modes: int, delta_m: bool, species, scatterers, ground: bool, shadow: bool) -> OrdinateTables:
-    """Solve the diffuse field for every sun row and Fourier mode (see the module docstring)."""
+                    modes: int, delta_m: bool, species, scatterers, ground: bool, shadow: bool,
+                    twilight_share: float = 0.0) -> OrdinateTables:
+    """Solve the diffuse field for every sun row and Fourier mode (see the module docstring); the
+    sun rows of :func:`~skyjax._sun_rows.sun_row_elevations` with ``twilight_share`` (static)."""
     n = streams // 2
     x, w = np.polynomial.legendre.leggauss(n)
     mu_np, w_np = 0.5 * (x + 1.0), 0.5 * w  # double Gauss: Gauss on [0, 1], mirrored
@@ -227,7 +233,7 @@ def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: i
     Z = 0.5 * jnp.einsum("iml,kLl,jml,j->kLmij", lam_streams, wchi, lam_streams, weight)
 
     # Sunlight at each level and sun row: exp(-tau_sun') times the visible fraction.
-    mu_s = jnp.sin(sun_row_elevations(atmosphere, sun_rows))  # [N_sun]
+    mu_s = jnp.sin(sun_row_elevations(atmosphere, sun_rows, twilight_share))  # [N_sun]
     hk, mk = jnp.meshgrid(h, mu_s, indexing="ij")  # [K+1, N_sun]
     column_sun = lookup_column_to_top(transmittance, atmosphere, hk, mk)  # [K+1, N_sun, species]
     sun = jnp.exp(-column_sun @ optics.extinction)  # [K+1, N_sun, L]
@@ -317,14 +323,7 @@ def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: i
     diffuse_down = jnp.einsum("sLj,j->sL", x_all[0, :, :, 0, n:], flux_weights)
     top_exitance = jnp.einsum("sLj,j->sL", x_all[-1, :, :, 0, :n], flux_weights)
     return OrdinateTables(intensity_moments=moments, ground_irradiance=direct_ground + diffuse_down,
-                          top_exitance=top_exitance, optics=optics)
-
-
-def _interpolate_sun(table, v):
-    n_v = table.shape[0]
-    j0 = jnp.clip(jnp.floor(v).astype(jnp.int32), 0, n_v - 2)
-    fv = (v - j0)[..., None]
-    return (1 - fv) * table[j0] + fv * table[j0 + 1]
+                          top_exitance=top_exitance, optics=optics, twilight_share=twilight_share)
 
 
 def _legendre_pairs(mu, streams: int, modes: int):
@@ -342,7 +341,7 @@ def diffuse_source(tables: OrdinateTables, atmosphere, altitude_m, mu_v, mu_s, n
     ``nu``: ``(1 / 2) sum_m C_m sum_l (2 l + 1) chi_l' ~Lambda_l^m(-mu_v) D_ml``."""
     K1, sun_rows, P, L = tables.intensity_moments.shape
     u = level_coordinate(atmosphere, altitude_m, layers)
-    v = sun_row_coordinate(atmosphere, mu_s, sun_rows)
+    v = sun_row_coordinate(atmosphere, mu_s, sun_rows, tables.twilight_share)
     i0 = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, K1 - 2)
     j0 = jnp.clip(jnp.floor(v).astype(jnp.int32), 0, sun_rows - 2)
     fu = (u - i0)[..., None]
@@ -396,7 +395,22 @@ def peak_scattered_segments(rays: RayIntegrals, optics: ScaledOptics):
     return loglinear_segment_integral(g[..., :-1, :, :], g[..., 1:, :, :], dt) * mean_visible - rays.sun_segments
 
 
+def lookup_sun_rows(tables: OrdinateTables, table, atmosphere, mu_s):
+    """A table over the sun rows alone, ``table [N_sun, L]`` (non-negative: ``ground_irradiance``
+    or ``top_exitance`` of ``tables``), at sun zenith cosines ``mu_s [...]`` -> ``[..., L]``: the
+    monotone cubic of its logarithm across the rows (:func:`~skyjax._sun_rows.hermite_log_rows`),
+    less the floor. A flux falls exponentially with the sun's depression in twilight and as about
+    the sun's zenith cosine by day; rows 8-10 degrees apart high up (a twilight share of the rows)
+    took the ground's irradiance 0.14 % off at a sun 60 degrees high when interpolated linearly."""
+    v = sun_row_coordinate(atmosphere, mu_s, table.shape[0], tables.twilight_share)
+    stored, floor = log_rows(table)
+    slope = log_row_slopes(stored, 0)
+    i0 = jnp.clip(jnp.floor(v).astype(jnp.int32), 0, table.shape[0] - 2)
+    f = (v - i0)[..., None]
+    return jnp.maximum(hermite_log_rows(stored[i0], stored[i0 + 1], slope[i0], slope[i0 + 1], f) - floor, 0.0)
+
+
 def lookup_ground_irradiance(tables: OrdinateTables, atmosphere, mu_s):
-    """Irradiance of the ground ``[..., L]`` where the sun's zenith cosine is ``mu_s [...]``."""
-    v = sun_row_coordinate(atmosphere, mu_s, tables.ground_irradiance.shape[0])
-    return _interpolate_sun(tables.ground_irradiance, v)
+    """Irradiance of the ground ``[..., L]`` where the sun's zenith cosine is ``mu_s [...]``
+    (:func:`lookup_sun_rows`)."""
+    return lookup_sun_rows(tables, tables.ground_irradiance, atmosphere, mu_s)

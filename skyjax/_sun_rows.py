@@ -15,6 +15,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.special import erf
 
 from ._safe import horizon_dip, safe_sqrt
 
@@ -23,6 +24,14 @@ from ._safe import horizon_dip, safe_sqrt
 _SUN_MAP_QUADRATIC = 0.9
 # Margin below the depression at which the top of the atmosphere leaves the planet's shadow.
 _SUN_ROW_MARGIN_RAD = np.deg2rad(2.0)
+# Where a table's twilight share of its rows goes (sun_row_elevations): a normal distribution of
+# the sun's elevation about 3 degrees below the horizon, 5 degrees wide (civil twilight, where the
+# light at a point falls tenfold every few degrees as the sun sinks).
+TWILIGHT_CENTRE_RAD = np.deg2rad(-3.0)
+TWILIGHT_WIDTH_RAD = np.deg2rad(5.0)
+# Bisection steps of the rows' elevations with a twilight share (the interval halves to 1e-12 of
+# its width; one Newton step after it carries the derivative).
+_BISECTION_STEPS = 40
 # Floor of a table's logarithm, relative to its largest value: far below anything it holds where
 # any air above a point is lit (the lowest sun row is dark).
 LOG_FLOOR = 1e-12
@@ -37,24 +46,78 @@ def lowest_sun_elevation(atmosphere):
     return -(horizon_dip(R, top) + _SUN_ROW_MARGIN_RAD)
 
 
-def sun_row_elevations(atmosphere, count: int):
-    """Sun elevations of the tables' sun rows ``[count]`` [rad], from
-    :func:`lowest_sun_elevation` to the zenith, ``e = e_low + span (a x^2 + (1 - a) x)`` with ``x`` uniform in [0, 1]."""
+def _quadratic_fraction(atmosphere, elevation):
+    """The rows' quadratic map's fraction ``x`` in [0, 1] of sun elevations ``[...]`` [rad] (the
+    inverse of ``e = e_low + span (a x^2 + (1 - a) x)``)."""
     low = lowest_sun_elevation(atmosphere)
-    x = jnp.linspace(0.0, 1.0, count, dtype=low.dtype)
-    a = _SUN_MAP_QUADRATIC
-    return low + (0.5 * jnp.pi - low) * (a * x * x + (1.0 - a) * x)
-
-
-def sun_row_coordinate(atmosphere, mu_s, count: int):
-    """Fractional sun row ``[...]`` in [0, count - 1] of sun zenith cosines ``mu_s [...]`` (the
-    inverse of :func:`sun_row_elevations`; finite gradients everywhere)."""
-    low = lowest_sun_elevation(atmosphere)
-    elevation = jnp.arctan2(mu_s, safe_sqrt((1.0 - mu_s) * (1.0 + mu_s)))
     y = jnp.clip((elevation - low) / (0.5 * jnp.pi - low), 0.0, 1.0)
     a = _SUN_MAP_QUADRATIC
     # a x^2 + (1 - a) x = y: the root's argument is >= (1 - a)^2 > 0.
-    x = (jnp.sqrt((1.0 - a) ** 2 + 4.0 * a * y) - (1.0 - a)) / (2.0 * a)
+    return (jnp.sqrt((1.0 - a) ** 2 + 4.0 * a * y) - (1.0 - a)) / (2.0 * a)
+
+
+def _twilight_fraction(atmosphere, elevation):
+    """The share of the twilight distribution (:data:`TWILIGHT_CENTRE_RAD`,
+    :data:`TWILIGHT_WIDTH_RAD`) between the lowest row and sun elevations ``[...]`` [rad], in [0, 1]."""
+    low = lowest_sun_elevation(atmosphere)
+
+    def cdf(e):
+        return 0.5 * erf((e - TWILIGHT_CENTRE_RAD) / (TWILIGHT_WIDTH_RAD * np.sqrt(2.0)))
+
+    e = jnp.clip(elevation, low, 0.5 * jnp.pi)
+    return (cdf(e) - cdf(low)) / (cdf(0.5 * jnp.pi) - cdf(low))
+
+
+def sun_row_fraction(atmosphere, elevation, twilight_share: float = 0.0):
+    """Fraction ``x`` in [0, 1] of the way from the lowest sun row to the highest of sun elevations
+    ``[...]`` [rad]: ``(1 - s) x_q + s x_t`` with ``x_q`` the quadratic map (rows 19 times denser at
+    the lowest elevation than at the zenith) and ``x_t`` the twilight distribution's share below
+    the elevation, ``s = twilight_share`` (static). Increasing; 0 at the lowest row, 1 at the zenith."""
+    quadratic = _quadratic_fraction(atmosphere, elevation)
+    if not twilight_share:
+        return quadratic
+    return (1.0 - twilight_share) * quadratic + twilight_share * _twilight_fraction(atmosphere, elevation)
+
+
+def sun_row_elevations(atmosphere, count: int, twilight_share: float = 0.0):
+    """Sun elevations of the tables' sun rows ``[count]`` [rad], from :func:`lowest_sun_elevation`
+    to the zenith, at equal steps of :func:`sun_row_fraction`: without a twilight share
+    ``e = e_low + span (a x^2 + (1 - a) x)`` with ``x`` uniform in [0, 1]; with one (static), the
+    share ``twilight_share`` of the rows drawn toward civil twilight (about 3 degrees below the
+    horizon), found by bisection and one Newton step (which carries the derivative in the
+    atmosphere's geometry)."""
+    low = lowest_sun_elevation(atmosphere)
+    x = jnp.linspace(0.0, 1.0, count, dtype=low.dtype)
+    if not twilight_share:
+        a = _SUN_MAP_QUADRATIC
+        return low + (0.5 * jnp.pi - low) * (a * x * x + (1.0 - a) * x)
+
+    def fraction(e):
+        return sun_row_fraction(atmosphere, e, twilight_share)
+
+    def bisect(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        below = fraction(mid) < x
+        return jnp.where(below, mid, lo), jnp.where(below, hi, mid)
+
+    fixed = jax.lax.stop_gradient(low)
+    lo, hi = jax.lax.fori_loop(0, _BISECTION_STEPS, bisect, (jnp.full_like(x, fixed), jnp.full_like(x, 0.5 * jnp.pi)))
+    e = jax.lax.stop_gradient(0.5 * (lo + hi))
+    # The fraction's slope is > 0 inside (the quadratic map's is >= 1 / (span (1 + a))); at the
+    # clipped ends it may not be, and the double where keeps the discarded step's derivative finite.
+    value, slope = jax.jvp(fraction, (e,), (jnp.ones_like(e),))
+    positive = slope > 0.0
+    e = e - jnp.where(positive, (value - x) / jnp.where(positive, slope, 1.0), 0.0)
+    return jnp.clip(e, low, 0.5 * jnp.pi).at[0].set(low).at[-1].set(0.5 * jnp.pi)
+
+
+def sun_row_coordinate(atmosphere, mu_s, count: int, twilight_share: float = 0.0):
+    """Fractional sun row ``[...]`` in [0, count - 1] of sun zenith cosines ``mu_s [...]`` (the
+    inverse of :func:`sun_row_elevations` with the same static ``twilight_share``; finite gradients
+    everywhere)."""
+    elevation = jnp.arctan2(mu_s, safe_sqrt((1.0 - mu_s) * (1.0 + mu_s)))
+    x = sun_row_fraction(atmosphere, elevation, twilight_share)
     return jnp.clip(x * (count - 1), 0.0, count - 1)
 
 

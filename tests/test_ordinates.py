@@ -25,10 +25,9 @@ def _plane_parallel(aerosol, wavelengths_nm=(680.0, 550.0, 440.0), **overrides):
     return skyjax.Atmosphere.bruneton2017(list(wavelengths_nm), **(params | overrides))
 
 
-def _sun_row_values(table, atmosphere, mu_s):
-    """A ``[N_sun, L]`` table of the method at sun zenith cosines ``mu_s``."""
-    rows = _ordinates.sun_row_coordinate(atmosphere, jnp.asarray(mu_s), table.shape[0])
-    return np.asarray(_ordinates._interpolate_sun(table, rows))
+def _sun_row_values(tables, table, atmosphere, mu_s):
+    """A ``[N_sun, L]`` table of the method's ``tables`` at sun zenith cosines ``mu_s``."""
+    return np.asarray(_ordinates.lookup_sun_rows(tables, table, atmosphere, jnp.asarray(mu_s)))
 
 
 def test_legendre_functions_against_closed_forms():
@@ -68,19 +67,20 @@ def test_phase_moments_against_closed_forms(x64):
 
 def test_fluxes_against_disort(x64):
     # DISORT's planetary exitance (upward flux at the top) and ground irradiance (direct +
-    # diffuse), plane-parallel, black ground: from the method's tables at 10 streams. Measured:
-    # within 0.1 % (exitance) and 0.05 % (ground); a dropped mode-0 factor or a wrong beam
+    # diffuse), plane-parallel, black ground: from the method's tables at 10 streams, across its
+    # sun rows as the method reads them (lookup_sun_rows). Measured: within 0.02 % (exitance) and
+    # 0.021 % (ground; linear across the rows, 0.14 %); a dropped mode-0 factor or a wrong beam
     # attenuation moves them by >= 2 %.
     d = np.load(os.path.join(DATA, "ordinates_reference.npz"))
     for name, aerosol in [("rayleigh", 0.0), ("rayleigh_mie", 1.0)]:
         atm = _plane_parallel(aerosol)
         tables = skyjax.sky_tables(atm, DO).method
         mu_s = np.cos(np.deg2rad(d["disort_sun_zenith_deg"][:3]))
-        up = _sun_row_values(tables.top_exitance, atm, mu_s).T  # [L, sun]
-        ground = _sun_row_values(tables.ground_irradiance, atm, mu_s).T
-        np.testing.assert_allclose(up, d[f"{name}_flux_up_toa"][:, :3], rtol=2e-3)
+        up = _sun_row_values(tables, tables.top_exitance, atm, mu_s).T  # [L, sun]
+        ground = _sun_row_values(tables, tables.ground_irradiance, atm, mu_s).T
+        np.testing.assert_allclose(up, d[f"{name}_flux_up_toa"][:, :3], rtol=1e-3)
         reference = d[f"{name}_flux_direct_ground"][:, :3] + d[f"{name}_flux_diffuse_down_ground"][:, :3]
-        np.testing.assert_allclose(ground, reference, rtol=1e-3)
+        np.testing.assert_allclose(ground, reference, rtol=5e-4)
 
 
 def test_energy_is_conserved_over_a_white_ground(x64):
@@ -93,7 +93,7 @@ def test_energy_is_conserved_over_a_white_ground(x64):
     # Checked at the table's own sun rows above 5 deg (between rows the interpolation adds its own
     # error, ~1e-3 at mu_s = 0.3).
     tables = skyjax.sky_tables(atm, DO.without("ozone")).method
-    mu_s = np.sin(np.asarray(_ordinates.sun_row_elevations(atm, tables.top_exitance.shape[0])))
+    mu_s = np.sin(np.asarray(_ordinates.sun_row_elevations(atm, tables.top_exitance.shape[0], tables.twilight_share)))
     lit = mu_s > np.sin(np.deg2rad(5.0))
     exitance = np.asarray(tables.top_exitance)[lit]
     np.testing.assert_allclose(exitance, mu_s[lit, None] * np.ones((1, 3)), rtol=1.5e-3)
@@ -219,22 +219,14 @@ def _twilight_errors(config, albedo, key):
 @pytest.mark.parametrize("albedo, key", [(0.0, "a000"), (0.3, "a030")])
 def test_twilight_against_spherical_monte_carlo(albedo, key):
     # The sun 3 deg below the horizon, Rayleigh only: the viewer in the planet's shadow, a quarter
-    # to all of the light multiply scattered. Measured: median 0.5 %, p95 6.0 % / 4.8 %; the worst
-    # views look away from the sun at the horizon (4-10 % too dark: their light comes sideways from
-    # sunlit air the column approximation does not see). Before the level and sun-row placement
-    # of the method's tables was fitted to twilight, the multiply scattered light was 35 % too
-    # bright at 440 nm (median 4.8 %, p95 33 %).
+    # to all of the light multiply scattered. Measured: median 0.46 / 0.42 %, p95 4.7 / 3.6 %; the
+    # worst views look away from the sun at the horizon (4-10 % too dark: their light comes
+    # sideways from sunlit air the column approximation does not see). The field between two sun
+    # rows falls about exponentially with the sun's depression: without the rows' twilight share
+    # (twilight_share=0, the quadratic map alone) the p95 was 6.0 / 4.8 %, with 64 such rows 4.7 /
+    # 3.6 %. Before the level and sun-row placement of the method's tables was fitted to twilight,
+    # the multiply scattered light was 35 % too bright at 440 nm (median 4.8 %, p95 33 %).
     errors = _twilight_errors(DO, albedo, key)
-    assert np.median(errors) < 0.015 and np.percentile(errors, 95) < 0.065, (np.median(errors), np.percentile(errors, 95))
-
-
-@pytest.mark.parametrize("albedo, key", [(0.0, "a000"), (0.3, "a030")])
-def test_twilight_with_64_sun_rows_within_5_percent(albedo, key):
-    # The same twilight with 64 sun rows in place of 32: the field between two rows of the table
-    # falls about exponentially with the sun's depression, and half the spacing takes the p95
-    # under the 5 % aimed at (measured against the whole Monte Carlo: 4.7 / 3.6 %, median 0.48 /
-    # 0.46 %; 48 rows 5.5 / 4.7 %, 96 rows 4.5 / 3.4 %).
-    errors = _twilight_errors(skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(sun_rows=64)), albedo, key)
     assert np.median(errors) < 0.01 and np.percentile(errors, 95) < 0.05, (np.median(errors), np.percentile(errors, 95))
 
 
