@@ -115,6 +115,11 @@ FAST_CANDIDATES = [
     ("SingleScattering(), 10 shells", skyjax.SkyConfig(scattering=skyjax.SingleScattering(), **_FAST)),
     ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
 ]
+# The candidates' sun rows are the quadratic map's alone, as when they were measured (and as the
+# fast preset keeps them): DiscreteOrdinates' twilight share came later.
+FAST_CANDIDATES = [(label, config.replace(scattering=dataclasses.replace(config.scattering, twilight_share=0.0)))
+                   if label != "DiscreteOrdinates()" and isinstance(config.scattering, skyjax.DiscreteOrdinates) else (label, config)
+                   for label, config in FAST_CANDIDATES]
 MONTE_CARLO_FILE = ("montecarlo", "mc_b_rayleigh_mie_top6420km_h10m_sun+10.npz")
 TWILIGHT_FILE = ("montecarlo", "mc_a_rayleigh_top6420km_h10m_sun-3.npz")  # Rayleigh only, sun 3 deg below the horizon
 # DISORT's layers per stream count. `python experiments/_disort.py` (12, 25, 50, 100, 200 layers):
