@@ -67,6 +67,10 @@ FAST_PRESET = skyjax.SkyConfig.preset("fast")
 CONFIGS = [
     ("DiscreteOrdinates()", skyjax.SkyConfig()),
     ("DiscreteOrdinates(streams=16)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=16))),
+    # Catmull-Rom across the sun rows: the finer setting.
+    ("DiscreteOrdinates(streams=16, sun_interpolation='cubic')",
+     skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=16, sun_interpolation="cubic"))),
+    ("DiscreteOrdinates(sun_interpolation='cubic')", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(sun_interpolation="cubic"))),
     ("DiscreteOrdinates(single_on_grid=True)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True))),
     ("DiscreteOrdinates(view_grid=None)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(view_grid=None))),
     ("preset fast", FAST_PRESET),

@@ -369,6 +369,10 @@ class DiscreteOrdinates(ScatteringMethod):
             tenfold every few degrees there: with 32 rows and no share, the twilight sky (sun at
             -3 deg) was 6.0 % off at its p95 against a spherical Monte Carlo; with 0.45, 4.6 %
             (docs/accuracy.md). 0 for the quadratic map alone (few rows: ``fast``'s 16).
+        sun_interpolation: how the field is interpolated across the sun rows: ``"linear"`` (its
+            logarithm's magnitude and its shape, between two rows) or ``"cubic"`` (Catmull-Rom over
+            four rows, 8 row reads per point instead of 4). Cubic takes 16 streams' max error
+            against DISORT from 0.13 to 0.056 % (docs/accuracy.md).
     """
 
     streams: int = 10
@@ -380,6 +384,7 @@ class DiscreteOrdinates(ScatteringMethod):
     single_on_grid: bool = False
     ray_batch: int = 16
     twilight_share: float = 0.45
+    sun_interpolation: str = "linear"
 
     def __post_init__(self):
         _positive_int("DiscreteOrdinates", "streams", self.streams, 2)
@@ -400,6 +405,8 @@ class DiscreteOrdinates(ScatteringMethod):
         if isinstance(share, bool) or not isinstance(share, (int, float)) or not 0.0 <= share < 1.0:
             raise ValueError(f"DiscreteOrdinates.twilight_share must be a number in [0, 1), got {share!r}")
         object.__setattr__(self, "twilight_share", float(share))
+        if self.sun_interpolation not in ("linear", "cubic"):
+            raise ValueError(f"DiscreteOrdinates.sun_interpolation must be 'linear' or 'cubic', got {self.sun_interpolation!r}")
         if self.view_grid is not None:
             object.__setattr__(self, "view_grid", _int_tuple("DiscreteOrdinates", "view_grid", self.view_grid, 2, 2,
                                                              "elevations per side of the horizon, relative azimuths"))
@@ -416,8 +423,9 @@ class DiscreteOrdinates(ScatteringMethod):
 
     def tables(self, atmosphere, transmittance, config):
         return ordinate_tables(atmosphere, transmittance, sun_rows=self.sun_rows, twilight_share=self.twilight_share,
-                               delta_m=self.delta_m, species=config.species, scatterers=config.scatterers, ground=config.has("ground"),
-                               shadow=config.has("shadow"), **self._sizes())
+                               sun_interpolation=self.sun_interpolation, delta_m=self.delta_m, species=config.species,
+                               scatterers=config.scatterers, ground=config.has("ground"), shadow=config.has("shadow"),
+                               **self._sizes())
 
     def view_segments(self, atmosphere, tables, rays, views, sun, altitude, config):
         h, mu_v, nu = view_sample_geometry(atmosphere, rays, views, sun, altitude)

@@ -187,6 +187,8 @@ class OrdinateTables(eqx.Module):
         optics: the scaled optics (:class:`ScaledOptics`).
         twilight_share: the share of the sun rows drawn toward civil twilight
             (:func:`~skyjax._sun_rows.sun_row_elevations`; static).
+        sun_interpolation: ``"linear"`` or ``"cubic"`` (Catmull-Rom over four rows) across the
+            sun rows in :func:`diffuse_source` (static).
     """
 
     intensity_moments: jax.Array
@@ -194,6 +196,7 @@ class OrdinateTables(eqx.Module):
     top_exitance: jax.Array
     optics: ScaledOptics
     twilight_share: float = eqx.field(static=True, default=0.0)
+    sun_interpolation: str = eqx.field(static=True, default="linear")
 
 
 def mode_degree_pairs(streams: int, modes: int):
@@ -204,7 +207,7 @@ def mode_degree_pairs(streams: int, modes: int):
 
 def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: int, layers: int, sun_rows: int,
                     modes: int, delta_m: bool, species, scatterers, ground: bool, shadow: bool,
-                    twilight_share: float = 0.0) -> OrdinateTables:
+                    twilight_share: float = 0.0, sun_interpolation: str = "linear") -> OrdinateTables:
     """Solve the diffuse field for every sun row and Fourier mode (see the module docstring); the
     sun rows of :func:`~skyjax._sun_rows.sun_row_elevations` with ``twilight_share`` (static)."""
     n = streams // 2
@@ -323,7 +326,8 @@ def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: i
     diffuse_down = jnp.einsum("sLj,j->sL", x_all[0, :, :, 0, n:], flux_weights)
     top_exitance = jnp.einsum("sLj,j->sL", x_all[-1, :, :, 0, :n], flux_weights)
     return OrdinateTables(intensity_moments=moments, ground_irradiance=direct_ground + diffuse_down,
-                          top_exitance=top_exitance, optics=optics, twilight_share=twilight_share)
+                          top_exitance=top_exitance, optics=optics, twilight_share=twilight_share,
+                          sun_interpolation=sun_interpolation)
 
 
 def _legendre_pairs(mu, streams: int, modes: int):
@@ -347,9 +351,20 @@ def diffuse_source(tables: OrdinateTables, atmosphere, altitude_m, mu_v, mu_s, n
     fu = (u - i0)[..., None]
     fv = (v - j0)[..., None]
     flat = tables.intensity_moments.reshape(K1 * sun_rows, P * L)
-    row = i0 * sun_rows + j0
-    D = ((1 - fu) * ((1 - fv) * flat[row] + fv * flat[row + 1])
-         + fu * ((1 - fv) * flat[row + sun_rows] + fv * flat[row + sun_rows + 1]))
+    if tables.sun_interpolation == "cubic":
+        # Catmull-Rom across four sun rows (the end rows repeated past the ends), linear across
+        # the two levels: at a row it is that row's values, as the linear one.
+        t, t2 = fv, fv * fv
+        t3 = t2 * t
+        weights = (0.5 * (2.0 * t2 - t3 - t), 0.5 * (3.0 * t3 - 5.0 * t2 + 2.0), 0.5 * (4.0 * t2 - 3.0 * t3 + t), 0.5 * (t3 - t2))
+        D = 0.0
+        for k, w in zip((-1, 0, 1, 2), weights):
+            j = jnp.clip(j0 + k, 0, sun_rows - 1)
+            D = D + w * ((1 - fu) * flat[i0 * sun_rows + j] + fu * flat[(i0 + 1) * sun_rows + j])
+    else:
+        row = i0 * sun_rows + j0
+        D = ((1 - fu) * ((1 - fv) * flat[row] + fv * flat[row + 1])
+             + fu * ((1 - fv) * flat[row + sun_rows] + fv * flat[row + sun_rows + 1]))
     D = D.reshape(D.shape[:-1] + (P, L))  # [..., 1 + pairs, L]
     D = jnp.exp(D[..., :1, :]) * D[..., 1:, :]  # [..., pairs, L]
     m_idx, l_idx = mode_degree_pairs(streams, modes)

@@ -99,16 +99,36 @@ def test_energy_is_conserved_over_a_white_ground(x64):
     np.testing.assert_allclose(exitance, mu_s[lit, None] * np.ones((1, 3)), rtol=1.5e-3)
 
 
-@pytest.mark.parametrize("streams, median_bound, max_bound", [(10, 0.003, 0.015),
-                                                               pytest.param(16, 3e-4, 1e-3, marks=pytest.mark.slow)])
-def test_radiance_against_disort(x64, streams, median_bound, max_bound):
+@pytest.mark.parametrize("streams, interpolation, median_bound, max_bound",
+                         [(10, "linear", 0.003, 0.015), pytest.param(16, "cubic", 3e-4, 7e-4, marks=pytest.mark.slow)])
+def test_radiance_against_disort(x64, streams, interpolation, median_bound, max_bound):
     # DISORT's all-orders radiance (96 streams), plane-parallel, black ground, on a subset of its
     # grid (view zenith 0-80, sun zenith 0-60). Measured on the full grid: 10 streams median
-    # 0.064 %, max 0.76 %; 16 streams median 0.014 %, max 0.074 % (0.086 % before the forward
-    # peak's light was added to the single scattering; where the single scattering's
-    # own quadrature, 0.05 %, takes over). The bounds are DISORT-8's and DISORT-16's accuracy.
-    errors = _disort_subset_errors(skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=streams)))
+    # 0.063 %, max 0.77 %; 16 streams median 0.014 %, max 0.13 % with the sun rows' twilight
+    # share (0.074 % without it), 0.056 % on this subset with the cubic across the rows (where the
+    # single scattering's own quadrature, 0.05 %, takes over). The bounds are DISORT-8's accuracy
+    # and a little above DISORT-16's (0.052 %).
+    method = skyjax.DiscreteOrdinates(streams=streams, sun_interpolation=interpolation)
+    errors = _disort_subset_errors(skyjax.SkyConfig(scattering=method))
     assert np.median(errors) < median_bound and errors.max() < max_bound, (np.median(errors), errors.max())
+
+
+def test_cubic_across_the_sun_rows_is_the_linear_at_the_rows():
+    # Catmull-Rom weights are (0, 1, 0, 0) at a row: the two interpolations give the same source
+    # there and differ between rows (where the field curves with the sun's elevation).
+    atm = skyjax.Atmosphere.earth()
+    linear = skyjax.sky_tables(atm, skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=4, layers=8, sun_rows=8))).method
+    tables = {"linear": linear, "cubic": dataclasses.replace(linear, sun_interpolation="cubic")}
+    rows = np.asarray(_ordinates.sun_row_elevations(atm, 8, linear.twilight_share))
+    between = 0.5 * (rows[2:6] + rows[3:7])
+    h, mu_v, nu = (jnp.full(4, x) for x in (1500.0, 0.3, 0.2))
+    source = eqx.filter_jit(lambda t, a, mu_s: _ordinates.diffuse_source(t, a, h, mu_v, mu_s, nu, streams=4, layers=8, modes=4))
+
+    def at(kind, elevations):
+        return np.asarray(source(tables[kind], atm, jnp.sin(jnp.asarray(elevations))))
+
+    np.testing.assert_allclose(at("cubic", rows[2:6]), at("linear", rows[2:6]), rtol=1e-5)
+    assert np.max(np.abs(at("cubic", between) / at("linear", between) - 1)) > 1e-3
 
 
 def _disort_subset_errors(config):
@@ -402,3 +422,5 @@ def test_refuses_bad_fields():
         skyjax.DiscreteOrdinates(streams=7)
     with pytest.raises(ValueError, match="sun_rows"):
         skyjax.DiscreteOrdinates(sun_rows=1)
+    with pytest.raises(ValueError, match="sun_interpolation"):
+        skyjax.DiscreteOrdinates(sun_interpolation="spline")
