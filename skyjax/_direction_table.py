@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from ._safe import safe_divide, safe_sqrt
-from ._sun_rows import hermite_log_rows, log_row_slopes, log_rows, sun_row_coordinate, sun_row_elevations
+from ._sun_rows import hermite_log_rows, log_row_slopes, log_rows, log_rows_at, sun_row_coordinate, sun_row_elevations
 
 MU_S_MIN = -0.3
 SUN_AXES = ("uniform", "horizon")
@@ -194,8 +194,8 @@ def lookup_sun_table(table: DirectionTable, atmosphere, mu_s):
     values = table.stored
     n = values.shape[0]
     c = sun_coordinate(atmosphere, mu_s, n, table.sun_axis)
+    if table.sun_axis != "uniform":
+        return log_rows_at(values, table.floor, table.slope, c)
     i0 = jnp.clip(jnp.floor(c).astype(jnp.int32), 0, n - 2)
     f = (c - i0)[..., None]
-    if table.sun_axis == "uniform":
-        return values[i0] * (1.0 - f) + values[i0 + 1] * f
-    return jnp.maximum(hermite_log_rows(values[i0], values[i0 + 1], table.slope[i0], table.slope[i0 + 1], f) - table.floor, 0.0)
+    return values[i0] * (1.0 - f) + values[i0 + 1] * f

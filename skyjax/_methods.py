@@ -367,7 +367,7 @@ class DiscreteOrdinates(ScatteringMethod):
             distribution of the sun's elevation about 3 degrees below the horizon, 5 degrees wide;
             :func:`skyjax._sun_rows.sun_row_elevations`), in [0, 1). The light at a point falls
             tenfold every few degrees there: with 32 rows and no share, the twilight sky (sun at
-            -3 deg) was 6.0 % off at its p95 against a spherical Monte Carlo; with 0.45, 4.6 %
+            -3 deg) was 6.0 % off at its p95 against a spherical Monte Carlo; with 0.45, 4.7 %
             (docs/accuracy.md). 0 for the quadratic map alone (few rows: ``fast``'s 16).
         sun_interpolation: how the field is interpolated across the sun rows: ``"linear"`` (its
             logarithm's magnitude and its shape, between two rows) or ``"cubic"`` (Catmull-Rom over

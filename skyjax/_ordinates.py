@@ -53,7 +53,7 @@ from ._integrator import RayIntegrals
 from ._phase import species_phases
 from ._rays import segment_columns, sun_visible_fraction
 from ._safe import exprel_nonpositive, loglinear_segment_integral, safe_divide
-from ._sun_rows import hermite_log_rows, log_row_slopes, log_rows
+from ._sun_rows import log_row_slopes, log_rows, log_rows_at
 from ._sun_rows import lowest_sun_elevation as lowest_sun_elevation
 from ._sun_rows import sun_row_coordinate as sun_row_coordinate
 from ._sun_rows import sun_row_elevations as sun_row_elevations
@@ -417,12 +417,9 @@ def lookup_sun_rows(tables: OrdinateTables, table, atmosphere, mu_s):
     less the floor. A flux falls exponentially with the sun's depression in twilight and as about
     the sun's zenith cosine by day; rows 8-10 degrees apart high up (a twilight share of the rows)
     took the ground's irradiance 0.14 % off at a sun 60 degrees high when interpolated linearly."""
-    v = sun_row_coordinate(atmosphere, mu_s, table.shape[0], tables.twilight_share)
     stored, floor = log_rows(table)
-    slope = log_row_slopes(stored, 0)
-    i0 = jnp.clip(jnp.floor(v).astype(jnp.int32), 0, table.shape[0] - 2)
-    f = (v - i0)[..., None]
-    return jnp.maximum(hermite_log_rows(stored[i0], stored[i0 + 1], slope[i0], slope[i0 + 1], f) - floor, 0.0)
+    coordinate = sun_row_coordinate(atmosphere, mu_s, table.shape[0], tables.twilight_share)
+    return log_rows_at(stored, floor, log_row_slopes(stored, 0), coordinate)
 
 
 def lookup_ground_irradiance(tables: OrdinateTables, atmosphere, mu_s):

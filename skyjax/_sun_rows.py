@@ -162,6 +162,16 @@ def log_row_slopes(log_values, axis: int):
     return jnp.moveaxis(slopes, 0, axis)
 
 
+def log_rows_at(stored, floor, slope, coordinate):
+    """A table over the sun rows alone in its log form (:func:`log_rows`: ``stored [n, ...]``,
+    ``floor``; ``slope`` from :func:`log_row_slopes` along axis 0) at fractional rows
+    ``coordinate [...]`` in [0, n - 1] -> ``[..., ...]``: the monotone cubic of the logarithm
+    (:func:`hermite_log_rows`), less the floor, never below 0."""
+    i0 = jnp.clip(jnp.floor(coordinate).astype(jnp.int32), 0, stored.shape[0] - 2)
+    f = (coordinate - i0).reshape(coordinate.shape + (1,) * (stored.ndim - 1))
+    return jnp.maximum(hermite_log_rows(stored[i0], stored[i0 + 1], slope[i0], slope[i0 + 1], f) - floor, 0.0)
+
+
 def hermite_log_rows(low, high, slope_low, slope_high, t):
     """Between two sun rows: ``exp`` of the cubic Hermite interpolant of the logarithms ``low``,
     ``high`` with slopes (per row) ``slope_low``, ``slope_high`` at the fraction ``t`` in [0, 1]."""
