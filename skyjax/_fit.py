@@ -50,17 +50,22 @@ moved more than a factor 1000 from its start (a run along a flat valley, e.g. an
 height of thousands of kilometres). Such values are not results; the table says so.
 
 Compilation. The whole solve (the residual, the optimistix loop and the final Jacobian) is one
-``eqx.filter_jit`` function of the data arrays: new data, start values or masks of the same padded
-size reuse the compiled program (the valid samples are packed and padded as
+``eqx.filter_jit`` function of the data arrays. The sky appears in it once: each step computes the
+model with its Jacobian in forward mode (``P`` tangents), and the solver's linearisation is the
+product with that Jacobian (``_linearised_model``), so neither the solver's repeated applications
+of it nor the final Jacobian pass through the sky again (a Kider scan's first call 49 -> 22 s, XLA
+compilation 29 -> 10 s, the same fitted values to 4 digits). New data, start values or masks of
+the same padded size reuse the compiled program (the valid samples are packed and padded as
 :func:`skyjax.radiance` pads its views, ``skyjax._sky.padded_view_count``: to the next power of
 two, at least 16, up to 512, then to a multiple of 512; every padded sample costs a traced ray,
-so a scanner's 80 directions are not traced as 512). A new configuration,
-parameter list, loss, solver or ``max_steps`` compiles anew.
+so a scanner's 80 directions are not traced as 512). A new configuration, parameter list, loss,
+solver or ``max_steps`` compiles anew.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 import warnings
@@ -255,24 +260,66 @@ def _model(setup: FitSetup, data: FitData, x):
                      elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun)
         rad = sample_sky_map(sky, data.views)
     else:
-        rad = _checkpointed_radiance(tables, sun, data.views, data.altitude_m, setup.config.ray_batch_size)
+        rad = _chunked_radiance(tables, sun, data.views, data.altitude_m, setup.config.ray_batch_size)
     return to_units(rad, atmosphere, setup.units) @ data.channel_matrix
 
 
-def _checkpointed_radiance(tables, sun, views, altitude, chunk):
-    """``tables_radiance`` of views ``[N, 3]`` in chunks of ``chunk`` rays, each under
-    ``jax.checkpoint``: the solver's ``jax.linearize`` then keeps each chunk's inputs and
-    recomputes its intermediates when it applies the Jacobian, instead of keeping every
-    intermediate of every ray at once, so that a fit's memory grows with the chunk, not with the
-    pixels. (The last chunk is padded with copies of the last view and cut off.)"""
+def _model_and_jacobian(setup: FitSetup, data: FitData, x):
+    """The model ``[N, C]`` and its Jacobian ``[N, C, P]`` in ``x``, by forward mode: one pass
+    through the sky with ``P`` tangents."""
+    jacobian, model = jax.jacfwd(lambda xx: (lambda m: (m, m))(_model(setup, data, xx)), has_aux=True)(x)
+    return model, jacobian
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _linearised_model(setup: FitSetup, data: FitData, x):
+    """``_model_and_jacobian`` whose derivative in ``x`` is the product with that Jacobian.
+
+    The solver linearises the residuals at each step and applies the linearisation several times
+    (materialising it for the QR solve of the damped step, and again inside the step): through
+    ``_model`` each application is another pass through the sky, and each place is another copy of
+    the sky's program for XLA to compile. Here the sky is differentiated once, where the value is
+    computed, and every application is a small matrix product. The Jacobian output is returned
+    as a constant (its own derivative is taken as zero, as under ``stop_gradient``): the solver
+    needs first derivatives only and reads the Jacobian as auxiliary output. A derivative with
+    respect to the data (not one the fit takes) goes through the sky itself.
+    """
+    return _model_and_jacobian(setup, data, x)
+
+
+def _is_zero(tangent) -> bool:
+    return isinstance(tangent, jax.custom_derivatives.SymbolicZero)
+
+
+@functools.partial(_linearised_model.defjvp, symbolic_zeros=True)
+def _linearised_model_jvp(setup, primals, tangents):
+    data, x = primals
+    data_dot, x_dot = tangents
+    model, jacobian = _linearised_model(setup, data, x)
+    if _is_zero(x_dot):
+        model_dot = jnp.zeros_like(model)
+    else:
+        model_dot = jacobian @ x_dot
+    if not all(_is_zero(t) for t in jax.tree_util.tree_leaves(data_dot, is_leaf=_is_zero)):
+        data_dot = jax.tree_util.tree_map(lambda t, p: jnp.zeros_like(p) if _is_zero(t) else t, data_dot, data,
+                                          is_leaf=_is_zero)
+        _, data_part = jax.jvp(lambda d: _model(setup, d, x), (data,), (data_dot,))
+        model_dot = model_dot + data_part
+    return (model, jacobian), (model_dot, jnp.zeros_like(jacobian))
+
+
+def _chunked_radiance(tables, sun, views, altitude, chunk):
+    """``tables_radiance`` of views ``[N, 3]`` in chunks of ``chunk`` rays (``lax.map``): the fit
+    differentiates in forward mode, whose tangents go through the same chunks, so its memory grows
+    with the chunk, not with the pixels. (The last chunk is padded with copies of the last view
+    and cut off.)"""
     n = views.shape[0]
     if chunk is None or n <= chunk:
         return tables_radiance(tables, sun, views, altitude)
     count = -(-n // chunk)
     padded = jnp.concatenate([views, jnp.broadcast_to(views[-1:], (count * chunk - n, 3))], axis=0)
     light = tables_grid_light(tables, sun, altitude)  # a method's view grid: once, not per chunk
-    body = jax.checkpoint(lambda v: tables_radiance(tables, sun, v, altitude, grid_light=light))
-    out = jax.lax.map(body, padded.reshape(count, chunk, 3))
+    out = jax.lax.map(lambda v: tables_radiance(tables, sun, v, altitude, grid_light=light), padded.reshape(count, chunk, 3))
     return out.reshape(count * chunk, -1)[:n]
 
 
@@ -327,27 +374,34 @@ def _split(setup: FitSetup, z):
 def residual_function(z, args):
     """The solver's residual function of coordinates ``z`` (physical ones, then explicit log k).
 
-    Returns the residuals ``[N * C]`` and, as auxiliary output, the exposure's ``log k``.
+    Returns the residuals ``[N * C]`` and, as auxiliary output, the exposure's ``log k`` with the
+    model ``[N, C]`` and its Jacobian ``[N, C, P]`` in the physical coordinates.
     """
     setup, data = args
     x, log_k_shift = _split(setup, z)
-    model = _model(setup, data, x)
+    model, jacobian = _linearised_model(setup, data, x)
     if setup.exposure == "none":
         log_k = jnp.zeros((0,), model.dtype)
     elif setup.fit_exposure:
         log_k = data.log_exposure_start + log_k_shift
     else:
         log_k = _optimal_log_exposure(setup, data, model)
-    return _residuals(setup, data, model, log_k), log_k
+    aux = (jax.lax.stop_gradient(log_k), jax.lax.stop_gradient(model), jax.lax.stop_gradient(jacobian))
+    return _residuals(setup, data, model, log_k), aux
 
 
-def _full_residuals(z_full, setup: FitSetup, data: FitData):
-    """Residuals of every coordinate with explicit exposure (for the covariance at the optimum);
-    the residuals and the model again as auxiliary output."""
-    x, log_k = _split(setup, z_full)
-    model = _model(setup, data, x)
-    r = _residuals(setup, data, model, log_k)
-    return r, (r, model)
+def _full_jacobian(setup: FitSetup, data: FitData, x, log_k, model, jacobian):
+    """Residuals ``[N * C]`` and their Jacobian in every coordinate with the exposure explicit
+    (``[x, log k]``, for the covariance at the optimum), from the model and its Jacobian in ``x``
+    at ``x``: the residuals of the model's linearisation there, whose first derivatives are the
+    model's own (no further pass through the sky)."""
+
+    def residuals(z_full):
+        xx, lk = _split(setup, z_full)
+        return _residuals(setup, data, model + jnp.tensordot(jacobian, xx - x, axes=1), lk)
+
+    z_full = jnp.concatenate([x, log_k])
+    return residuals(z_full), jax.jacfwd(residuals)(z_full)
 
 
 def _progress(**kwargs):
@@ -372,11 +426,22 @@ def solve_body(setup: FitSetup, data: FitData, solver, max_steps: int):
                            _optimal_log_exposure(setup, data, _model(setup, data, x0)))
     sol = optx.least_squares(residual_function, solver, z0, args=(setup, data), has_aux=True, max_steps=max_steps,
                              throw=False)
-    x, _ = _split(setup, sol.value)
-    log_k = sol.aux
-    z_full = jnp.concatenate([x, log_k])
-    jacobian, (residuals, model) = jax.jacfwd(_full_residuals, has_aux=True)(z_full, setup, data)
-    return x, log_k, sol.result, sol.stats["num_steps"], residuals, model, jacobian
+    x, log_k_shift = _split(setup, sol.value)
+    if isinstance(solver, optx.AbstractGaussNewton):
+        # The Gauss-Newton family's state holds the auxiliary output at its accepted point, which
+        # is sol.value (sol.aux is that of the point accepted before it): the model and its
+        # Jacobian there, without a further pass through the sky.
+        log_k, model, jacobian = sol.state.aux
+    else:
+        model, jacobian = _model_and_jacobian(setup, data, x)
+        if setup.exposure == "none":
+            log_k = jnp.zeros((0,), model.dtype)
+        elif setup.fit_exposure:
+            log_k = data.log_exposure_start + log_k_shift
+        else:
+            log_k = _optimal_log_exposure(setup, data, model)
+    residuals, full_jacobian = _full_jacobian(setup, data, x, log_k, model, jacobian)
+    return x, log_k, sol.result, sol.stats["num_steps"], residuals, model, full_jacobian
 
 
 _solve = eqx.filter_jit(solve_body)

@@ -70,9 +70,9 @@ def test_recovers_parameters_and_exposure_from_altitude(from_altitude):
 # 15 s: slow. The default run keeps chunks of rays equal to the one call
 # (test_chunked_model_with_a_view_grid_equals_the_one_call).
 @pytest.mark.slow
-def test_fit_in_checkpointed_chunks_of_rays_is_the_same_fit(from_altitude):
-    # 512 valid rays in chunks of 100 (padded to 600), each chunk under jax.checkpoint to bound
-    # the solver's memory: the rays are independent, so only float32 rounding of the fused
+def test_fit_in_chunks_of_rays_is_the_same_fit(from_altitude):
+    # 512 valid rays in chunks of 100 (padded to 600), which bound the solver's memory: the rays
+    # are independent, so only float32 rounding of the fused
     # programs may differ (the fit's own uncertainty is 0.2 % and above: 1e-4 is far below it).
     chunked = skyjax.fit(alien_atmosphere(**START), SUN, VIEWS, synthetic(1000.0, seed=0),
                          CONFIG.replace(ray_batch_size=100), parameters=NAMES, altitude_m=1000.0, residual="log",
@@ -250,6 +250,58 @@ def test_residual_jacobian_matches_finite_differences(x64):
             np.testing.assert_allclose(jac[:, i], fd, atol=1e-5 * np.abs(fd).max(), err_msg=name)
 
 
+
+def test_the_solvers_model_carries_its_own_jacobian():
+    # The solver's model computes its Jacobian in one forward-mode pass (_linearised_model) and
+    # gives it as its derivative: in the coordinates and, through the sky itself, in the data
+    # (views moved) it equals the derivative of the plain model, and the final Jacobian built from
+    # it (the exposure explicit) equals the one differentiated through the sky. Float32; the
+    # tolerance 1e-4 is rounding of the differently fused programs.
+    names = ("aerosol_density", "mie_scale_height_m", "mie_g", "sun_azimuth_offset_deg")
+    atmosphere = alien_atmosphere(**TRUTH)
+    views = jnp.asarray(VIEWS[SKY][::7])
+    measured = jnp.asarray(np.asarray(skyjax.radiance(atmosphere, SUN, views, CONFIG)) * 1.7)
+    setup = _fit.FitSetup(names=names, config=CONFIG, units="relative", exposure="per_channel", fit_exposure=False,
+                          residual="log", huber_delta=None)
+    data = _fit.FitData(atmosphere=atmosphere, starts=jnp.asarray([2.5, 1200.0, 0.7, 0.0]),
+                        sun_azimuth_rad=jnp.asarray(np.deg2rad(150.0)), sun_elevation_rad=jnp.asarray(np.deg2rad(20.0)),
+                        altitude_m=jnp.asarray(10.0), views=views, measured=measured, weights=jnp.ones_like(measured),
+                        channel_matrix=jnp.eye(3), channel_scale=jnp.ones(3), log_floor=jnp.full(3, 1e-12),
+                        log_exposure_start=jnp.zeros(3))
+    x = jnp.asarray([0.1, -0.2, 0.05, 1.0])
+    def plain(d, xx):
+        return _fit._model(setup, d, xx)
+
+    def carried(d, xx):
+        return _fit._linearised_model(setup, d, xx)[0]
+
+    dx = jnp.asarray(np.random.default_rng(1).normal(size=len(names)))
+    d_views = eqx.tree_at(lambda d: d.views, jax.tree_util.tree_map(jnp.zeros_like, data), jnp.full_like(data.views, 0.01))
+
+    @jax.jit
+    def derivatives(data, x):
+        in_x = [jax.jvp(lambda xx, f=f: f(data, xx), (x,), (dx,))[1] for f in (plain, carried)]
+        in_both = [jax.jvp(f, (data, x), (d_views, dx))[1] for f in (plain, carried)]
+        model, jacobian = _fit._model_and_jacobian(setup, data, x)
+        log_k = _fit._optimal_log_exposure(setup, data, model)
+        r, full = _fit._full_jacobian(setup, data, x, log_k, model, jacobian)
+
+        def through_the_sky(z_full):
+            return _fit._residuals(setup, data, _fit._model(setup, data, z_full[: len(names)]), z_full[len(names):])
+
+        z_full = jnp.concatenate([x, log_k])
+        return in_x, in_both, (r, through_the_sky(z_full)), (full, jax.jacfwd(through_the_sky)(z_full))
+
+    in_x, in_both, (r, r_want), (full, want) = jax.tree_util.tree_map(np.asarray, derivatives(data, x))
+    for want_dot, got_dot in (in_x, in_both):
+        assert np.abs(want_dot).max() > 0
+        np.testing.assert_allclose(got_dot, want_dot, rtol=1e-4, atol=1e-4 * np.abs(want_dot).max())
+    assert np.abs(in_both[0] - in_x[0]).max() > 1e-3 * np.abs(in_x[0]).max()  # the views' part counts
+    np.testing.assert_allclose(r, r_want, rtol=1e-5, atol=1e-6)
+    assert full.shape == want.shape == (measured.size, len(names) + 3)
+    np.testing.assert_allclose(np.asarray(full), want, rtol=1e-4, atol=1e-4 * np.abs(want).max())
+
+
 def test_map_model_recovers_the_aerosol_from_traced_data():
     # Data traced ray by ray, the model interpolated from a sky map over the whole sphere
     # (model="map", 48 x 96 nodes; 24 x 48 biases the density by 4 %): the fit still recovers the
@@ -266,9 +318,9 @@ def test_map_model_recovers_the_aerosol_from_traced_data():
 
 
 def test_chunked_model_with_a_view_grid_equals_the_one_call():
-    # A fit computes its views in checkpointed chunks; a method with a view grid (DiscreteOrdinates)
+    # A fit computes its views in chunks; a method with a view grid (DiscreteOrdinates)
     # computes the grid's diffuse light once for all chunks. The chunked model equals the one call.
-    from skyjax._fit import _checkpointed_radiance
+    from skyjax._fit import _chunked_radiance
     from skyjax._sky import sky_tables_pure, tables_radiance
 
     config = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=4, layers=8, sun_rows=8), shell_count=12)
@@ -279,7 +331,7 @@ def test_chunked_model_with_a_view_grid_equals_the_one_call():
     @jax.jit
     def both(atmosphere):
         tables = sky_tables_pure(atmosphere, config)
-        return (_checkpointed_radiance(tables, sun, views, jnp.asarray(10.0), 5),
+        return (_chunked_radiance(tables, sun, views, jnp.asarray(10.0), 5),
                 tables_radiance(tables, sun, views, jnp.asarray(10.0)))
 
     chunked, whole = both(atm)
