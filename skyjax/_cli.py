@@ -605,9 +605,10 @@ def _plan(args) -> int:
     return 0
 
 
-# The default method of render and batch: every order by discrete ordinates (0.1-0.5 % from DISORT
-# and the Monte Carlo; a second default render 4.4 s, as with the isotropic table); fit keeps the
-# isotropic table (its first call with discrete ordinates compiles for about 40 s).
+# The default method of render, batch and fit: every order by discrete ordinates (0.1-0.5 % from
+# DISORT and the Monte Carlo; a second default render 4.4 s, as with the isotropic table). On a
+# 128 x 64 default render (aod 0.15, g 0.8) the fit with it found 0.1514 / 0.7996 in 29.7 s, the
+# isotropic table 0.126 / 0.782 (rms log residual 0.119 against 0.0024) in 21.6 s.
 def _sky_config(args, projection_low_deg):
     config, dtype = _base_config(args, 40, skyjax.DiscreteOrdinates())
     return config.replace(map_shape=args.map_size, elevation_range_deg=(projection_low_deg, 90.0)), dtype
@@ -945,7 +946,7 @@ def _add_fit_parser(sub):
                    help="start (or fixed) ground albedo, in [0.001, 0.999]")
     p.add_argument("--wavelengths", type=_wavelengths, default="rgb",
                    help="model wavelengths: 'rgb' (680, 550, 440 nm), 'spectral:N' or a comma list [nm]")
-    _add_config_options(p, shells=24, method="isotropic")
+    _add_config_options(p, shells=24, method="ordinates")
     p.add_argument("--exposure", choices=("per_channel", "common", "none"), default="per_channel",
                    help="unknown scale: per channel (exposure and white balance), common, or none (absolute data)")
     p.add_argument("--residual", choices=("log", "linear"), default="log",
@@ -1069,7 +1070,7 @@ def _fit(args) -> int:
         matrix, units = skyjax.spectrum_to_linear_srgb_matrix(wavelengths), "absolute"
     if not valid.any():
         raise CommandLineError("no valid pixel to fit: every pixel is masked, clipped, below the horizon or near the sun")
-    config, dtype = _base_config(args, 24, skyjax.IsotropicMultiple())
+    config, dtype = _base_config(args, 24, skyjax.DiscreteOrdinates())
     if args.model == "map":
         if np.any(valid & (views[..., 2] < 0.0)):
             raise CommandLineError("--model map covers the sky above the horizon; the mask holds pixels below it "
