@@ -180,8 +180,9 @@ def gradient_timing(solver, repeats):
     def loss(atmosphere):
         return jnp.sum(skyjax.radiance(atmosphere, sun, views, config, altitude_m=0.0))
 
-    forward = eqx.filter_jit(loss)
-    grad = eqx.filter_jit(eqx.filter_grad(loss))
+    # The caller's own jit holds the program, so it takes skyjax's compiler options (skyjax._xla).
+    forward = eqx.filter_jit(loss, compiler_options=skyjax.compiler_options())
+    grad = eqx.filter_jit(eqx.filter_grad(loss), compiler_options=skyjax.compiler_options())
     t0 = time.perf_counter()
     g = jax.block_until_ready(grad(atm))
     first = time.perf_counter() - t0

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 # that `import skyjax` and the command line's `--help` start without loading JAX.
 _PUBLIC = {
     "enable_compilation_cache": "_cache",
+    "compiler_options": "_xla",
     "aerial_perspective": "_aerial",
     "AerialPerspective": "_aerial",
     "haze_image": "_aerial",
@@ -141,6 +142,7 @@ def __dir__():
 
 if TYPE_CHECKING:  # what static tools see: the eager imports
     from ._cache import enable_compilation_cache as enable_compilation_cache
+    from ._xla import compiler_options as compiler_options
     from ._aerial import (
         aerial_perspective as aerial_perspective,
         AerialPerspective as AerialPerspective,

@@ -34,6 +34,7 @@ from ._gather import single_scattering_segments
 from ._integrator import integrate_samples, sun_zenith_cosines
 from ._rays import segment_samples
 from ._sky import check_inputs, sky_tables_pure, to_units
+from ._xla import filter_jit
 
 # The default configuration of the aerial perspective: the most complete method it computes (the
 # isotropic multiple scattering on top of the exact single scattering). SkyConfig()'s own method,
@@ -73,7 +74,7 @@ def aerial_perspective_pure(atmosphere, tables, sun, views, distances, altitude,
     return jnp.exp(-rays.tau_view[..., -1, :]), jnp.sum(scattering, axis=-2)
 
 
-@eqx.filter_jit
+@filter_jit
 def _aerial_perspective(atmosphere, sun, views, distances, altitude, config, units, samples):
     tables = sky_tables_pure(atmosphere, config)
     views = views / jnp.linalg.norm(views, axis=-1, keepdims=True)

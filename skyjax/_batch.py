@@ -27,6 +27,7 @@ from ._config import SkyConfig
 from ._image import SkyImage, check_image_size, image_radiance, projection_directions
 from ._sky import (SkyMap, check_solar_irradiance, check_types, counted, map_directions, sky_tables_pure, tables_radiance,
                    to_units, view_shell_bound)
+from ._xla import jit
 
 
 def stack_atmospheres(atmospheres) -> Atmosphere:
@@ -111,7 +112,7 @@ def _build_program(per_sky, config: SkyConfig, batch_size: int, devices: tuple):
         return program((altitude, sky_tables_pure(atmosphere, config)), inputs)
 
     counted_run = counted(run)
-    return jax.jit(counted_run), counted_run
+    return jit(counted_run), counted_run
 
 
 def _run(per_sky, config, shared, inputs, count, batch_size, devices):

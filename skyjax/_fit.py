@@ -93,6 +93,7 @@ from ._image import projection_directions
 from ._safe import safe_divide
 from ._sky import (SkyMap, check_solar_irradiance, check_types, counted, map_directions, padded_view_count, sample_sky_map,
                    sky_tables_pure, tables_grid_light, tables_radiance, to_units)
+from ._xla import filter_jit
 
 # Atmosphere fields that can be fitted, with their coordinate map.
 _POSITIVE = ("aerosol_density", "mie_scale_height_m", "rayleigh_scale_height_m", "rayleigh_density", "aod_550")
@@ -444,7 +445,7 @@ def solve_body(setup: FitSetup, data: FitData, solver, max_steps: int):
     return x, log_k, sol.result, sol.stats["num_steps"], residuals, model, full_jacobian
 
 
-_solve = eqx.filter_jit(solve_body)
+_solve = filter_jit(solve_body)
 
 
 # ---------------------------------------------------------------------------------------------

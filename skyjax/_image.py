@@ -31,6 +31,7 @@ from ._sky import (
     to_units,
     view_shell_bound,
 )
+from ._xla import filter_jit
 
 PROJECTIONS = ("equirectangular", "fisheye")
 
@@ -163,7 +164,7 @@ def render_image(
     return SkyImage(radiance=rad, directions=dirs, mask=mask, wavelengths_nm=atmosphere.wavelengths_nm, units=units)
 
 
-@eqx.filter_jit
+@filter_jit
 def _render_image(atmosphere, sun, altitude, dirs, mask, config, method, sun_disk, limb_darkening, pixel_rad, units,
                   descending_shells):
     return image_radiance(sky_tables_pure(atmosphere, config), sun, altitude, dirs, mask, method=method, sun_disk=sun_disk,

@@ -20,6 +20,7 @@ from ._gather import ScatteringMaps, diffuse_grid_light, direct_sun_transmittanc
 from ._rays import descending_shell_bound
 from ._geometry import direction, map_azimuths, map_elevations
 from ._transmittance import transmittance_table
+from ._xla import filter_jit
 
 # The wavelengths of the ASTM G-173 solar table behind Atmosphere.earth's solar irradiance [nm].
 SOLAR_TABLE_RANGE_NM = (360.0, 830.0)
@@ -225,7 +226,7 @@ def radiance(atmosphere: Atmosphere, sun_direction, view_directions, config: Sky
     return out[:count].reshape(shape + out.shape[-1:])
 
 
-@eqx.filter_jit
+@filter_jit
 def _maps(atmosphere, sun, views, altitude, config):
     tables = sky_tables_pure(atmosphere, config)
     return gather(atmosphere, tables.transmittance, tables.method, sun, views, altitude, config)
@@ -241,7 +242,7 @@ def scattering_maps(atmosphere: Atmosphere, sun_direction, config: SkyConfig = S
     return _maps(atmosphere, sun, checked_views(view_directions, sun.dtype), altitude, config)
 
 
-@eqx.filter_jit
+@filter_jit
 def _sun_transmittance(atmosphere, sun, altitude, config):
     return direct_sun_transmittance(atmosphere, sun, altitude, config)
 
@@ -321,7 +322,7 @@ def sky_map_from_tables(tables: SkyTables, sun_direction, *, altitude_m=10.0, un
                   sun_direction=sun, units=units)
 
 
-_sky_map = eqx.filter_jit(sky_map_body)
-_radiance = eqx.filter_jit(radiance_body)
-_sky_tables = eqx.filter_jit(sky_tables_body)
-_radiance_from_tables = eqx.filter_jit(radiance_from_tables_body)
+_sky_map = filter_jit(sky_map_body)
+_radiance = filter_jit(radiance_body)
+_sky_tables = filter_jit(sky_tables_body)
+_radiance_from_tables = filter_jit(radiance_from_tables_body)

@@ -1,0 +1,38 @@
+"""skyjax's programs compile with XLA's elemental emitters on the CPU (skyjax._xla), and still
+compose with a caller's own jit, which JAX lets hold compiler options only at the top."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import skyjax
+
+CONFIG = skyjax.SkyConfig(shell_count=8, transmittance_shape=(16, 32), scattering=skyjax.SingleScattering())
+SUN = skyjax.sun_direction(30.0, 20.0)
+VIEWS = np.asarray(skyjax.direction(np.deg2rad([0.0, 90.0, 200.0]), np.deg2rad([5.0, 30.0, 70.0])), np.float32)
+
+
+def test_this_jax_takes_the_options():
+    # The installed JAX and XLA know the option; a version without it would compile with XLA's
+    # defaults (compiler_options() == {}), which this test reports.
+    assert skyjax.compiler_options() == {"xla_cpu_use_fusion_emitters": False}
+
+
+def test_inside_a_callers_jit_grad_and_closure():
+    atmosphere = skyjax.Atmosphere.earth(aod_550=0.1)
+    top = np.asarray(skyjax.radiance(atmosphere, SUN, VIEWS, CONFIG))
+    assert np.all(top > 0)
+    nested = np.asarray(jax.jit(lambda a: skyjax.radiance(a, SUN, VIEWS, CONFIG))(atmosphere))
+    closed = np.asarray(jax.jit(lambda: skyjax.radiance(atmosphere, SUN, VIEWS, CONFIG))())
+    # The same computation compiled with other emitters, in another program: float32 rounding.
+    np.testing.assert_allclose(nested, top, rtol=1e-5)
+    np.testing.assert_allclose(closed, top, rtol=1e-5)
+    def total(density):
+        return skyjax.radiance(eqx.tree_at(lambda a: a.aerosol_density, atmosphere, density), SUN, VIEWS, CONFIG).sum()
+
+    grad = jax.grad(total)(jnp.asarray(atmosphere.aerosol_density))
+    assert np.isfinite(grad) and grad > 0  # more aerosol brightens these sunlit views
+    # A caller's jit takes the same options at the top.
+    with_options = jax.jit(lambda a: skyjax.radiance(a, SUN, VIEWS, CONFIG), compiler_options=skyjax.compiler_options())
+    np.testing.assert_allclose(np.asarray(with_options(atmosphere)), top, rtol=1e-5)
