@@ -10,6 +10,8 @@ import time
 
 import jax
 
+import skyjax
+
 
 def environment() -> dict:
     """Versions and device, recorded beside every result."""
@@ -36,9 +38,10 @@ def time_jitted(fn, *args, repeats: int = 30, warmup: int = 3) -> dict:
     """Trace/lower, compile (AOT) and steady-state times of ``jax.jit(fn)(*args)`` [s].
 
     Steady state: ``warmup`` calls, then ``repeats`` calls each timed to ``block_until_ready``;
-    median, min and the interquartile range are reported.
+    median, min and the interquartile range are reported. The jit takes skyjax's compiler options
+    (``skyjax.compiler_options()``), as skyjax's own programs do.
     """
-    jitted = jax.jit(fn)
+    jitted = jax.jit(fn, compiler_options=skyjax.compiler_options())
     t0 = time.perf_counter()
     lowered = jitted.lower(*args)
     t1 = time.perf_counter()
