@@ -36,26 +36,28 @@ def compiler_options() -> dict:
     return dict(CPU_COMPILER_OPTIONS)
 
 
-class _FilterJit:
-    """``eqx.filter_jit(fun)`` with :func:`compiler_options` where it is the outermost program.
+class _Jit:
+    """``make(fun)`` (``eqx.filter_jit`` or ``jax.jit``) with :func:`compiler_options` where it is
+    the outermost program.
 
     JAX takes compiler options on the outermost ``jit`` only: called inside another
     transformation (an argument is a tracer: the caller's ``jit``, ``grad`` or ``vmap``) it is the
-    plain ``eqx.filter_jit``, whose program becomes part of the caller's. Both are built at the
-    first call, so that importing skyjax starts no JAX backend.
+    plain ``make(fun)``, whose program becomes part of the caller's. Both are built at the first
+    call, so that importing skyjax starts no JAX backend.
     """
 
-    def __init__(self, fun):
+    def __init__(self, fun, make):
         functools.update_wrapper(self, fun)
         self._fun = fun
+        self._make = make
         self._plain = None
         self._top = None
 
     def __call__(self, *args, **kwargs):
         if self._plain is None:
-            self._plain = eqx.filter_jit(self._fun)
+            self._plain = self._make(self._fun)
             options = compiler_options()
-            self._top = eqx.filter_jit(self._fun, compiler_options=options) if options else self._plain
+            self._top = self._make(self._fun, compiler_options=options) if options else self._plain
         if self._top is self._plain or _has_tracer((args, kwargs)):
             return self._plain(*args, **kwargs)
         try:
@@ -71,10 +73,10 @@ def _has_tracer(tree) -> bool:
 
 
 def filter_jit(fun):
-    """``eqx.filter_jit`` with skyjax's compiler options (:func:`compiler_options`)."""
-    return _FilterJit(fun)
+    """``eqx.filter_jit`` with skyjax's compiler options where outermost (:class:`_Jit`)."""
+    return _Jit(fun, eqx.filter_jit)
 
 
-def jit(fun, **kwargs):
-    """``jax.jit`` with skyjax's compiler options (:func:`compiler_options`)."""
-    return jax.jit(fun, compiler_options=compiler_options(), **kwargs)
+def jit(fun):
+    """``jax.jit`` with skyjax's compiler options where outermost (:class:`_Jit`)."""
+    return _Jit(fun, jax.jit)

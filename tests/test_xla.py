@@ -36,3 +36,12 @@ def test_inside_a_callers_jit_grad_and_closure():
     # A caller's jit takes the same options at the top.
     with_options = jax.jit(lambda a: skyjax.radiance(a, SUN, VIEWS, CONFIG), compiler_options=skyjax.compiler_options())
     np.testing.assert_allclose(np.asarray(with_options(atmosphere)), top, rtol=1e-5)
+
+
+def test_a_batch_inside_a_callers_jit():
+    atmosphere = skyjax.Atmosphere.earth(aod_550=0.1)
+    suns = np.asarray([skyjax.sun_direction(0.0, 20.0), skyjax.sun_direction(90.0, 40.0)])
+    config = CONFIG.replace(map_shape=(4, 8))
+    top = np.asarray(skyjax.sky_map_batch(atmosphere, suns, config).radiance)
+    nested = np.asarray(jax.jit(lambda a: skyjax.sky_map_batch(a, suns, config).radiance)(atmosphere))
+    np.testing.assert_allclose(nested, top, rtol=1e-5)
