@@ -371,6 +371,16 @@ def _split(setup: FitSetup, z):
     return z[:p], z[p:]
 
 
+def _log_exposure(setup: FitSetup, data: FitData, model, log_k_shift):
+    """The exposure's ``log k`` for a model: none, explicit (its start plus the solver's shift) or
+    eliminated in closed form."""
+    if setup.exposure == "none":
+        return jnp.zeros((0,), model.dtype)
+    if setup.fit_exposure:
+        return data.log_exposure_start + log_k_shift
+    return _optimal_log_exposure(setup, data, model)
+
+
 @counted
 def residual_function(z, args):
     """The solver's residual function of coordinates ``z`` (physical ones, then explicit log k).
@@ -381,12 +391,7 @@ def residual_function(z, args):
     setup, data = args
     x, log_k_shift = _split(setup, z)
     model, jacobian = _linearised_model(setup, data, x)
-    if setup.exposure == "none":
-        log_k = jnp.zeros((0,), model.dtype)
-    elif setup.fit_exposure:
-        log_k = data.log_exposure_start + log_k_shift
-    else:
-        log_k = _optimal_log_exposure(setup, data, model)
+    log_k = _log_exposure(setup, data, model, log_k_shift)
     aux = (jax.lax.stop_gradient(log_k), jax.lax.stop_gradient(model), jax.lax.stop_gradient(jacobian))
     return _residuals(setup, data, model, log_k), aux
 
@@ -435,12 +440,7 @@ def solve_body(setup: FitSetup, data: FitData, solver, max_steps: int):
         log_k, model, jacobian = sol.state.aux
     else:
         model, jacobian = _model_and_jacobian(setup, data, x)
-        if setup.exposure == "none":
-            log_k = jnp.zeros((0,), model.dtype)
-        elif setup.fit_exposure:
-            log_k = data.log_exposure_start + log_k_shift
-        else:
-            log_k = _optimal_log_exposure(setup, data, model)
+        log_k = _log_exposure(setup, data, model, log_k_shift)
     residuals, full_jacobian = _full_jacobian(setup, data, x, log_k, model, jacobian)
     return x, log_k, sol.result, sol.stats["num_steps"], residuals, model, full_jacobian
 
