@@ -9,6 +9,10 @@ equal to 2.4e-7; the ``fast`` preset 5.6-6.2 -> 3.1-3.5 s, 0.021-0.023 -> 0.014-
 compiled with the fusion emitters off (:func:`filter_jit`). The option is a CPU one that other
 backends ignore; a JAX or XLA that lacks it compiles with its defaults.
 
+Not with XLA's optimisation level 0 (``XLA_FLAGS=--xla_backend_optimization_level=0``): there the
+elemental emitters computed 8 exact orders over a white ground 0.4 % off (docs/speed.md), so with
+that flag set skyjax leaves XLA's default emitters on.
+
 A program compiled by the caller (``jax.jit`` of a function that calls skyjax: a gradient, a
 batch of one's own) takes the outermost ``jit``'s options, so it takes these with
 ``jax.jit(f, compiler_options=skyjax.compiler_options())``; or set them for the whole process with
@@ -18,6 +22,8 @@ batch of one's own) takes the outermost ``jit``'s options, so it takes these wit
 from __future__ import annotations
 
 import functools
+import os
+import re
 
 import equinox as eqx
 import jax
@@ -28,7 +34,10 @@ CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 @functools.cache
 def compiler_options() -> dict:
     """XLA's options for skyjax's programs (:data:`CPU_COMPILER_OPTIONS`), or ``{}`` where this JAX
-    does not take them (checked once per process, by compiling a one-line program)."""
+    does not take them (checked once per process, by compiling a one-line program), or where
+    ``XLA_FLAGS`` sets optimisation level 0 (with which the elemental emitters are off by 0.4 %)."""
+    if re.search(r"xla_backend_optimization_level=0\b", os.environ.get("XLA_FLAGS", "")):
+        return {}
     try:
         jax.jit(lambda x: x + 1.0, compiler_options=CPU_COMPILER_OPTIONS).lower(1.0).compile()
     except (TypeError, RuntimeError):

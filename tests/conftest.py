@@ -3,12 +3,9 @@ so that no Earth constant can hide in the code."""
 
 import os
 
-# Most of the tests' time is XLA compiling small programs: its backend's optimisation level 0
-# compiles them about 15 % faster (the run 589 -> 506 s on a 2-core machine). The numbers are the
-# optimised programs' up to rounding (about 1e-6 relative; test_batch's subprocess gets these
-# flags too). Set before JAX is imported; a caller's own XLA_FLAGS are kept.
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+# The tests compile with XLA's default optimisation level, as users' programs do. Level 0 would
+# compile faster, but with it the elemental emitters that skyjax compiles with (skyjax._xla) put
+# 8 exact orders' energy 0.4 % off over a white ground (1.0048 against 1.0007 at the default).
 
 import jax
 import pytest

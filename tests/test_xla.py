@@ -1,6 +1,10 @@
 """skyjax's programs compile with XLA's elemental emitters on the CPU (skyjax._xla), and still
 compose with a caller's own jit, which JAX lets hold compiler options only at the top."""
 
+import os
+import subprocess
+import sys
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -45,3 +49,13 @@ def test_a_batch_inside_a_callers_jit():
     top = np.asarray(skyjax.sky_map_batch(atmosphere, suns, config).radiance)
     nested = np.asarray(jax.jit(lambda a: skyjax.sky_map_batch(a, suns, config).radiance)(atmosphere))
     np.testing.assert_allclose(nested, top, rtol=1e-5)
+
+
+def test_no_elemental_emitters_at_optimisation_level_0():
+    # With XLA's optimisation level 0 the elemental emitters computed 8 exact orders 0.4 % off
+    # (docs/speed.md): skyjax then leaves XLA's default emitters on.
+    env = dict(os.environ, XLA_FLAGS="--xla_backend_optimization_level=0", JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", "import skyjax; print(skyjax.compiler_options())"], env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "{}"
