@@ -3,9 +3,14 @@ so that no Earth constant can hide in the code."""
 
 import os
 
-# The tests compile with XLA's default optimisation level, as users' programs do. Level 0 would
-# compile faster, but with it the elemental emitters that skyjax compiles with (skyjax._xla) put
-# 8 exact orders' energy 0.4 % off over a white ground (1.0048 against 1.0007 at the default).
+# Most of the tests' time is XLA compiling small programs: its backend's optimisation level 0
+# compiles them faster (the run 585 -> about 440 s on a 2-core machine). With level 0 skyjax keeps
+# XLA's default (fusion) emitters (skyjax._xla: the elemental ones it takes otherwise put 8 exact
+# orders 0.4 % off there), so these tests check the fusion emitters' programs; tests/test_xla.py
+# checks the elemental emitters' own, in a process at the default level. Set before JAX is
+# imported; a caller's own XLA_FLAGS are kept.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
 import jax
 import pytest

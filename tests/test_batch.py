@@ -66,7 +66,7 @@ def test_four_simulated_devices_match_one(tmp_path):
         np.save({str(tmp_path / "four.npy")!r}, np.asarray(out.radiance))
         """
     )
-    # The parent's XLA flags too.
+    # The parent's XLA flags too (tests/conftest.py's optimisation level).
     flags = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
     env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
     result = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
