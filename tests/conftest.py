@@ -1,7 +1,10 @@
 """Shared fixtures. A non-Earth planet is used wherever a test does not compare with Earth data,
 so that no Earth constant can hide in the code."""
 
+import atexit
 import os
+import shutil
+import tempfile
 
 # Most of the tests' time is XLA compiling small programs: its backend's optimisation level 0
 # compiles them faster (the run 585 -> about 440 s on a 2-core machine). With level 0 skyjax keeps
@@ -16,10 +19,19 @@ import jax
 import pytest
 
 # The command line turns on JAX's persistent compilation cache in the user's cache folder; the
-# tests call it in-process and must neither write there nor load programs from there.
-os.environ["SKYJAX_CACHE_DIR"] = ""
+# tests must neither write there nor load programs from there. They share one of their own instead,
+# new for each run: the same program compiled in several test files, or by the command line's
+# processes, compiles once per run (the run about 530 -> 490 s). The process that starts the run
+# (pytest's, or xdist's controller) makes the folder and removes it when it exits; its workers
+# inherit the name.
+if "SKYJAX_TEST_CACHE_DIR" not in os.environ:
+    os.environ["SKYJAX_TEST_CACHE_DIR"] = tempfile.mkdtemp(prefix="skyjax-tests-")
+    atexit.register(shutil.rmtree, os.environ["SKYJAX_TEST_CACHE_DIR"], ignore_errors=True)
+os.environ["SKYJAX_CACHE_DIR"] = os.environ["SKYJAX_TEST_CACHE_DIR"]
 
 import skyjax
+
+TEST_CACHE_DIR = skyjax.enable_compilation_cache()
 
 
 @pytest.fixture

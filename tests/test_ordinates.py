@@ -391,6 +391,10 @@ def _ray_batch_config(batch):
     return skyjax.SkyConfig(scattering=dataclasses.replace(RAY_BATCH_METHOD, ray_batch=batch), shell_count=12)
 
 
+# 20-26 s (the view grid's program twice): slow. The default run goes through the chunks in every
+# comparison with DISORT and the Monte Carlo (16 rays a chunk, 800 grid rays): a chunk dropped or
+# misaligned there moves whole grid nodes.
+@pytest.mark.slow
 def test_ray_batch_changes_only_the_order_of_the_work():
     # The view grid's 60 rays in chunks of 7 (eight chunks and a remainder of 4) and in one: the
     # rays are independent, so the radiance agrees to float32 rounding; a chunk dropped, repeated
