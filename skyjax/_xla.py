@@ -1,22 +1,31 @@
 """XLA's compiler options for the programs skyjax compiles.
 
-On a CPU, XLA's fusion emitters (its MLIR code generator for fused loops) compile this package's
-programs 1.7-2.6 times slower than its elemental emitters, for the same running time and the same
-values (measured in separate processes, alternating, on a 2-core CPU: ``SkyConfig()`` for 7371
-views 7.8-8.7 s -> 4.4-4.7 s of XLA compilation, 0.47-0.51 s -> 0.51-0.54 s a call, the values
-equal to 2.4e-7; the ``fast`` preset 5.6-6.2 -> 3.1-3.5 s, 0.021-0.023 -> 0.014-0.020 s; the
-``seed`` preset 8.0 -> 3.0-4.5 s, 5.4-5.5 -> 5.1-5.6 s). So every program of the package is
-compiled with the fusion emitters off (:func:`filter_jit`). The option is a CPU one that other
-backends ignore; a JAX or XLA that lacks it compiles with its defaults.
+Two CPU options, each measured on this package's programs (separate processes, alternating, a
+2-core CPU; docs/speed.md):
 
-Not with XLA's optimisation level 0 (``XLA_FLAGS=--xla_backend_optimization_level=0``): there the
-elemental emitters computed 8 exact orders over a white ground 0.4 % off (docs/speed.md), so with
-that flag set skyjax leaves XLA's default emitters on.
+- ``xla_cpu_use_fusion_emitters=False``: XLA's elemental emitters in place of its fusion emitters
+  (its MLIR code generator for fused loops), which compile these programs 1.7-2.6 times slower for
+  the same running time and values (``SkyConfig()`` for 7371 views 7.8-8.7 s -> 4.4-4.7 s of XLA
+  compilation; the ``fast`` preset 5.6-6.2 -> 3.1-3.5 s; the ``seed`` preset 8.0 -> 3.0-4.5 s).
+- ``xla_cpu_experimental_ynn_fusion_type=""``: no YNNPACK fusions. XLA hands element-wise
+  reductions to YNNPACK, whose fusions cannot hold a gather: every table lookup's corners are
+  then gathered into arrays of their own in memory and read back (the second order's 16 corners
+  of 15 directions at every sample point: 16 arrays of 11.6 MB a chunk), where XLA's own loops
+  read the table inside the reduction. Without them the ``seed`` preset's sky map runs 2.9-3.1 ->
+  0.60-0.73 s, ``SkyConfig()`` 0.32 -> 0.21 s and its gradient 4.6 -> 2.8 s, the ``fast``
+  preset's gradient 0.21-0.22 -> 0.10-0.12 s, the values equal to float32 rounding (1e-5).
+
+The options are CPU ones that other backends ignore; each is probed once (a JAX or XLA that lacks
+one compiles without it). Not the elemental emitters with XLA's optimisation level 0
+(``XLA_FLAGS=--xla_backend_optimization_level=0``): there they computed 8 exact orders over a
+white ground 0.4 % off (docs/speed.md), so with that flag set skyjax leaves XLA's default emitters
+on.
 
 A program compiled by the caller (``jax.jit`` of a function that calls skyjax: a gradient, a
 batch of one's own) takes the outermost ``jit``'s options, so it takes these with
 ``jax.jit(f, compiler_options=skyjax.compiler_options())``; or set them for the whole process with
-``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`` before JAX starts.
+``XLA_FLAGS="--xla_cpu_use_fusion_emitters=false --xla_cpu_experimental_ynn_fusion_type="`` before
+JAX starts.
 """
 
 from __future__ import annotations
@@ -28,21 +37,26 @@ import re
 import equinox as eqx
 import jax
 
-CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_cpu_experimental_ynn_fusion_type": ""}
 
 
 @functools.cache
 def compiler_options() -> dict:
-    """XLA's options for skyjax's programs (:data:`CPU_COMPILER_OPTIONS`), or ``{}`` where this JAX
-    does not take them (checked once per process, by compiling a one-line program), or where
-    ``XLA_FLAGS`` sets optimisation level 0 (with which the elemental emitters are off by 0.4 %)."""
-    if re.search(r"xla_backend_optimization_level=0\b", os.environ.get("XLA_FLAGS", "")):
-        return {}
-    try:
-        jax.jit(lambda x: x + 1.0, compiler_options=CPU_COMPILER_OPTIONS).lower(1.0).compile()
-    except (TypeError, RuntimeError):
-        return {}
-    return dict(CPU_COMPILER_OPTIONS)
+    """XLA's options for skyjax's programs (:data:`CPU_COMPILER_OPTIONS`), each where this JAX
+    takes it (checked once per process, by compiling a one-line program), less the fusion
+    emitters' where ``XLA_FLAGS`` sets optimisation level 0 (with which the elemental emitters
+    are off by 0.4 %)."""
+    level_0 = re.search(r"xla_backend_optimization_level=0\b", os.environ.get("XLA_FLAGS", ""))
+    options = {}
+    for name, value in CPU_COMPILER_OPTIONS.items():
+        if level_0 and name == "xla_cpu_use_fusion_emitters":
+            continue
+        try:
+            jax.jit(lambda x: x + 1.0, compiler_options={name: value}).lower(1.0).compile()
+        except (TypeError, RuntimeError, ValueError):
+            continue
+        options[name] = value
+    return options
 
 
 class _Jit:

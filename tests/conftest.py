@@ -9,9 +9,9 @@ import tempfile
 # Most of the tests' time is XLA compiling small programs: its backend's optimisation level 0
 # compiles them faster (the run 585 -> about 440 s on a 2-core machine). With level 0 skyjax keeps
 # XLA's default (fusion) emitters (skyjax._xla: the elemental ones it takes otherwise put 8 exact
-# orders 0.4 % off there), so these tests check the fusion emitters' programs; tests/test_xla.py
-# checks the elemental emitters' own, in a process at the default level. Set before JAX is
-# imported; a caller's own XLA_FLAGS are kept.
+# orders 0.4 % off there; YNNPACK's fusions stay off), so these tests check the fusion emitters'
+# programs; tests/test_xla.py checks the elemental emitters' own, in a process at the default
+# level. Set before JAX is imported; a caller's own XLA_FLAGS are kept.
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
@@ -31,7 +31,7 @@ os.environ["SKYJAX_CACHE_DIR"] = os.environ["SKYJAX_TEST_CACHE_DIR"]
 
 import skyjax
 
-TEST_CACHE_DIR = skyjax.enable_compilation_cache()
+TEST_CACHE_DIR = skyjax.enable_compilation_cache(min_compile_time_s=1.0)  # not the many tiny programs
 
 
 @pytest.fixture

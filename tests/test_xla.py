@@ -1,5 +1,6 @@
-"""skyjax's programs compile with XLA's elemental emitters on the CPU (skyjax._xla), and still
-compose with a caller's own jit, which JAX lets hold compiler options only at the top.
+"""skyjax's programs compile with XLA's elemental emitters and without YNNPACK's fusions on the CPU
+(skyjax._xla), and still compose with a caller's own jit, which JAX lets hold compiler options
+only at the top.
 
 The test session runs XLA at optimisation level 0 (tests/conftest.py), where skyjax keeps XLA's
 default emitters: the elemental emitters' programs are checked here in a process of their own at
@@ -11,7 +12,8 @@ import sys
 
 SCRIPT = """
 import equinox as eqx, jax, jax.numpy as jnp, numpy as np, skyjax
-assert skyjax.compiler_options() == {"xla_cpu_use_fusion_emitters": False}, skyjax.compiler_options()
+assert skyjax.compiler_options() == {"xla_cpu_use_fusion_emitters": False, "xla_cpu_experimental_ynn_fusion_type": ""}, \
+    skyjax.compiler_options()
 config = skyjax.SkyConfig(shell_count=8, transmittance_shape=(16, 32), scattering=skyjax.SingleScattering())
 sun = skyjax.sun_direction(30.0, 20.0)
 views = np.asarray(skyjax.direction(np.deg2rad([0.0, 90.0, 200.0]), np.deg2rad([5.0, 30.0, 70.0])), np.float32)
@@ -55,7 +57,7 @@ def test_elemental_emitters_inside_and_outside_a_callers_jit():
 
 def test_no_elemental_emitters_at_optimisation_level_0():
     # With XLA's optimisation level 0 the elemental emitters computed 8 exact orders 0.4 % off
-    # (docs/speed.md): skyjax then leaves XLA's default emitters on.
+    # (docs/speed.md): skyjax then leaves XLA's default emitters on, and keeps YNNPACK's fusions off.
     out = _run("import skyjax; print(skyjax.compiler_options())", "--xla_backend_optimization_level=0")
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip() == "{}"
+    assert out.stdout.strip() == "{'xla_cpu_experimental_ynn_fusion_type': ''}"
