@@ -74,8 +74,8 @@ CONFIGS = [
     ("DiscreteOrdinates(single_on_grid=True)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True))),
     ("DiscreteOrdinates(view_grid=None)", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(view_grid=None))),
     ("preset fast", FAST_PRESET),
-    # One chunk of the grid's 416 rays in place of 26 of 16: the reverse-mode gradient's choice.
-    ("preset fast, ray_batch=512", FAST_PRESET.replace(scattering=dataclasses.replace(FAST_PRESET.scattering, ray_batch=512))),
+    # The preset takes its grid's 416 rays in one chunk; here in 26 chunks of 16, as the other rows.
+    ("preset fast, ray_batch=16", FAST_PRESET.replace(scattering=dataclasses.replace(FAST_PRESET.scattering, ray_batch=16))),
     ("DiscreteOrdinates(single_on_grid=True, ray_batch=2048)",
      skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(single_on_grid=True, ray_batch=2048))),
     ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),

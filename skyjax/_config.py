@@ -29,7 +29,7 @@ METHODS = {cls.__name__: cls for cls in (SingleScattering, IsotropicMultiple, Ex
 PRESETS = {
     "default": dict(),
     "fast": dict(scattering=DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=3, view_grid=(16, 13),
-                                              single_on_grid=True, twilight_share=0.0),
+                                              single_on_grid=True, twilight_share=0.0, ray_batch=512),
                  shell_count=10, transmittance_shape=(32, 64)),
     "single": dict(scattering=SingleScattering()),
     "seed": dict(scattering=ExactOrders(orders=2, n_omega=15), shell_count=40),
@@ -318,8 +318,8 @@ class SkyConfig:
           0.46 / 0.42 %, p95 4.7 / 3.6 %; 13-14 times DISORT-8's time (0.30-0.38 s per sky), 8-36 s
           to compile (quiet to loaded machine).
         - ``"fast"``: ``DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=3,
-          view_grid=(16, 13), single_on_grid=True, twilight_share=0.0)``, 10 shells, a 32 x 64
-          transmittance table:
+          view_grid=(16, 13), single_on_grid=True, twilight_share=0.0, ray_batch=512)``, 10
+          shells, a 32 x 64 transmittance table (the grid's 416 rays in one chunk):
           (a) DISORT 0.21 / 0.65 / 1.3 % (DISORT-8 itself: 0.32 / 1.1 / 1.5 %), Monte Carlo
           0.27 / 2.4 % and 0.37 / 2.3 % (max 3.5 / 3.4 %); 0.72 / 0.79 times DISORT-8's time
           (min / median, one run of ``bench_vs_disort.py --candidates``), 4-5 s to compile. No ray

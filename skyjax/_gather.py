@@ -286,8 +286,36 @@ def diffuse_on_grid(atmosphere, transmittance, method_tables, sun, views, altitu
     row, row_weight = _taps(x, rows)  # [N, 4]
     column, column_weight = _taps(y, azimuths)
     row = row + to_ground.astype(jnp.int32)[:, None] * rows
-    values = light[row[:, :, None], column[:, None, :]]  # [N, 4, 4, L, C]
-    return jnp.einsum("nijlc,ni,nj->nlc", values, row_weight, column_weight)
+    # The 4 x 4 taps as dense weights over the grid's rows and columns, contracted with the light
+    # by matrix products: the same sum as gathering the 16 taps. A gather let XLA fuse the grid's
+    # whole computation into it and redo it for every tap of every view (the fast preset's 416
+    # grid rays in one chunk: 0.31 s a sky, 0.011 s with the products; a matrix product's operands
+    # are computed once), and its reverse mode is a scatter-add, which XLA's CPU backend runs one
+    # update at a time; the products' reverse is matrix products. In chunks of views
+    # (VIEW_CHUNK), so that the intermediate [views, azimuths, L C] stays small for any image.
+    L, C = light.shape[-2:]
+    by_row = light.reshape(2 * rows, azimuths * L * C)
+
+    def interpolate(taps):
+        r, r_weight, c, c_weight = taps
+        across = (_dense_taps(r, r_weight, 2 * rows) @ by_row).reshape(azimuths, L * C)
+        return (_dense_taps(c, c_weight, azimuths) @ across).reshape(L, C)
+
+    taps = (row, row_weight, column, column_weight)
+    if views.shape[0] <= VIEW_CHUNK:
+        return jax.vmap(interpolate)(taps)
+    return jax.lax.map(interpolate, taps, batch_size=VIEW_CHUNK)
+
+
+# Views per chunk of the view grid's interpolation (an intermediate of 4 x azimuths x L x C bytes
+# a view: 9.8 MB for the default grid, 3 wavelengths and 4 components).
+VIEW_CHUNK = 8192
+
+
+def _dense_taps(index, weight, count):
+    """Weights ``[4]`` at indices ``[4]`` as dense weights ``[count]`` (repeated indices, the
+    clamped taps at the grid's ends, add up)."""
+    return jnp.sum(jnp.where(index[:, None] == jnp.arange(count), weight[:, None], 0.0), axis=0)
 
 
 def direct_sun_transmittance(atmosphere, sun, altitude, config):
