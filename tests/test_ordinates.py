@@ -417,6 +417,24 @@ def test_ray_batch_changes_only_the_order_of_the_gradient():
     assert grads[0] == pytest.approx(grads[1], rel=1e-4) and grads[0] != 0
 
 
+def test_view_grid_interpolation_in_chunks_of_views_is_the_same(monkeypatch):
+    # Views past skyjax._gather.VIEW_CHUNK are interpolated from the grid chunk by chunk (lax.map,
+    # a remainder apart): 64 padded views in chunks of 24 (two and a remainder of 16) against all
+    # at once. Each view's sum is its own, so they agree to float32 rounding; a chunk misaligned
+    # would move views by the grid's own variation (percents).
+    from skyjax import _gather
+
+    config = _ray_batch_config(16)
+    sun = skyjax.sun_direction(0.0, 25.0)
+    views = views_from_zenith_azimuth(np.linspace(0.0, 95.0, 40), np.linspace(0.0, 350.0, 40))
+    out = []
+    for chunk in (24, _gather.VIEW_CHUNK):
+        monkeypatch.setattr(_gather, "VIEW_CHUNK", chunk)
+        jax.clear_caches()  # the chunk is read when the program is traced
+        out.append(np.asarray(skyjax.radiance(skyjax.Atmosphere.earth(), sun, views, config, altitude_m=10.0)))
+    np.testing.assert_allclose(out[0], out[1], rtol=1e-5)
+
+
 def test_refuses_bad_fields():
     with pytest.raises(ValueError, match="ray_batch"):
         skyjax.DiscreteOrdinates(ray_batch=0)
