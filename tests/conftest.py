@@ -31,7 +31,7 @@ os.environ["SKYJAX_CACHE_DIR"] = os.environ["SKYJAX_TEST_CACHE_DIR"]
 
 import skyjax
 
-TEST_CACHE_DIR = skyjax.enable_compilation_cache(min_compile_time_s=1.0)  # not the many tiny programs
+skyjax.enable_compilation_cache(min_compile_time_s=1.0)  # not the many tiny programs
 
 
 @pytest.fixture

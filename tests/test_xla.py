@@ -20,7 +20,8 @@ views = np.asarray(skyjax.direction(np.deg2rad([0.0, 90.0, 200.0]), np.deg2rad([
 atmosphere = skyjax.Atmosphere.earth(aod_550=0.1)
 top = np.asarray(skyjax.radiance(atmosphere, sun, views, config))  # elemental emitters
 assert np.all(top > 0)
-# The same computation in a caller's jit, with XLA's default emitters and with the options.
+# The same computation in a caller's jit, with XLA's defaults (fusion emitters, YNNPACK's
+# fusions) and with the options.
 fusion = np.asarray(jax.jit(lambda a: skyjax.radiance(a, sun, views, config))(atmosphere))
 closed = np.asarray(jax.jit(lambda: skyjax.radiance(atmosphere, sun, views, config))())
 elemental = np.asarray(jax.jit(lambda a: skyjax.radiance(a, sun, views, config),
