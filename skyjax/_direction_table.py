@@ -101,7 +101,8 @@ def sun_coordinate(atmosphere, mu_s, n_mus, sun_axis: str = "uniform"):
 
 
 def node_directions(atmosphere, altitude_m, shape, sun_axis: str = "uniform"):
-    """View and sun unit vectors ``[n_mu, n_mus, n_nu, 3]`` of the table nodes at one altitude.
+    """View ``[n_mu, 1, 1, 3]`` and sun ``[n_mu, n_mus, n_nu, 3]`` unit vectors of the table nodes
+    at one altitude (the view depends on the zenith cosine alone: it broadcasts against the sun).
 
     The view lies in the x-z plane; where a grid ``nu`` is out of reach of its ``(mu, mu_s)``
     (``|nu - mu mu_s| > sin sin``) the sun is put at the nearest reachable azimuth.
@@ -120,7 +121,7 @@ def node_directions(atmosphere, altitude_m, shape, sun_axis: str = "uniform"):
     sy = safe_sqrt(sin_s * sin_s - sx * sx)
     view = jnp.stack(jnp.broadcast_arrays(sin_v, jnp.zeros_like(mu), mu), axis=-1)
     sun = jnp.stack(jnp.broadcast_arrays(sx, sy, ms * jnp.ones_like(sx)), axis=-1)
-    return jnp.broadcast_to(view, sun.shape), sun
+    return view, sun
 
 
 def table_coordinates(atmosphere, shape, altitude_m, mu, mu_s, nu, sun_axis: str = "uniform"):

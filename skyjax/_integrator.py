@@ -63,7 +63,12 @@ class RayIntegrals(eqx.Module):
 def integrate_samples(atmosphere, table: TransmittanceTable, samples: RaySamples, mu_s, species, shadow: bool) -> RayIntegrals:
     """Densities, attenuation, illumination and segment integrals along rays of given sample
     points ``samples [..., S]``, with the sun's zenith cosine ``mu_s [..., S]`` at each sample,
-    for the static ``species`` (``shadow``: the planet's shadow, see :func:`trace_rays`)."""
+    for the static ``species`` (``shadow``: the planet's shadow, see :func:`trace_rays`).
+
+    ``samples`` may have a smaller batch than ``mu_s`` that broadcasts against it (one ray seen
+    under several suns, as a table's nodes are): what depends on the ray alone (densities,
+    columns, attenuation from the start, ``view_segments``) is then computed once per ray, and
+    every field of the result is broadcast to ``mu_s``'s batch."""
     log_rho, density, column_view = view_ray_columns(atmosphere, samples, species)
     dt = jnp.diff(samples.distance_m, axis=-1)[..., None, None]  # [..., S-1, 1, 1]
     tau_view = column_view @ extinction_per_species(atmosphere, species)  # [..., S, L]
@@ -76,8 +81,17 @@ def integrate_samples(atmosphere, table: TransmittanceTable, samples: RaySamples
     mean_visible = 0.5 * (visible[..., :-1] + visible[..., 1:])[..., None, None]
     sun_segments = loglinear_segment_integral(g_sun[..., :-1, :, :], g_sun[..., 1:, :, :], dt) * mean_visible
     view_segments = loglinear_segment_integral(g_view[..., :-1, :, :], g_view[..., 1:, :, :], dt)
-    return RayIntegrals(samples=samples, log_rho=log_rho, density=density, column_view=column_view, tau_view=tau_view, mu_s=mu_s,
-                        column_sun=column_sun, tau_sun=tau_sun, visible=visible, sun_segments=sun_segments, view_segments=view_segments)
+    batch = mu_s.shape[:-1]
+
+    def full(x, trailing):  # a field of the rays alone, broadcast to every sun of the batch
+        return jnp.broadcast_to(x, batch + x.shape[x.ndim - trailing:])
+
+    samples = RaySamples(distance_m=full(samples.distance_m, 1), altitude_m=full(samples.altitude_m, 1),
+                         hits_ground=full(samples.hits_ground, 0))
+    return RayIntegrals(samples=samples, log_rho=full(log_rho, 2), density=full(density, 2),
+                        column_view=full(column_view, 2), tau_view=full(tau_view, 2), mu_s=mu_s, column_sun=column_sun,
+                        tau_sun=tau_sun, visible=visible, sun_segments=sun_segments,
+                        view_segments=full(view_segments, 3))
 
 
 def sun_zenith_cosines(atmosphere, samples: RaySamples, start_altitude_m, mu_s0, nu):
@@ -95,20 +109,26 @@ def trace_rays(atmosphere, table: TransmittanceTable, sun_direction, view_direct
     segment integrals of rays ``view_directions [..., 3]``.
 
     ``sun_direction`` and ``start_altitude_m`` broadcast against the ray batch ``[...]`` (one sun
-    and start for all rays, or one per ray). ``species`` (static): the species of the
+    and start for all rays, or one per ray). A ray seen under several suns (``view_directions``
+    and ``start_altitude_m`` broadcasting against a larger ``sun_direction``, as the table nodes
+    are: one ray per altitude and zenith cosine, for every sun) has its samples and columns
+    computed once (:func:`integrate_samples`). ``species`` (static): the species of the
     computation; ``shadow`` (static): the visible fraction of the sun's disk above each point's
     horizon (False: every point sees the whole sun). ``descending_shells`` (static): see
     :func:`~skyjax._rays.ray_samples`.
     """
     sun = jnp.asarray(sun_direction)
-    batch = jnp.broadcast_shapes(view_directions.shape[:-1], sun.shape[:-1], jnp.shape(start_altitude_m))
-    view_directions = jnp.broadcast_to(view_directions, batch + (3,))
+    # The rays' own batch (directions and starts) and the whole batch (with the suns): each
+    # ray's samples and columns are computed once, however many suns it is seen under.
+    rays_batch = jnp.broadcast_shapes(view_directions.shape[:-1], jnp.shape(start_altitude_m))
+    batch = jnp.broadcast_shapes(rays_batch, sun.shape[:-1])
+    view_directions = jnp.broadcast_to(view_directions, rays_batch + (3,))
     mu = view_directions[..., 2]
     nu = jnp.clip(jnp.sum(view_directions * sun, axis=-1), -1.0, 1.0)
-    mu_s0 = jnp.broadcast_to(sun[..., 2], mu.shape)
-    altitude = jnp.broadcast_to(jnp.asarray(start_altitude_m, dtype=mu.dtype), mu.shape)
+    mu_s0 = jnp.broadcast_to(sun[..., 2], batch)
+    altitude = jnp.broadcast_to(jnp.asarray(start_altitude_m, dtype=mu.dtype), rays_batch)
     samples = ray_samples(atmosphere, altitude, mu, shells, descending_shells)
-    mu_s = sun_zenith_cosines(atmosphere, samples, altitude, mu_s0, nu)
+    mu_s = sun_zenith_cosines(atmosphere, samples, altitude, mu_s0, jnp.broadcast_to(nu, batch))
     return integrate_samples(atmosphere, table, samples, mu_s, species, shadow)
 
 

@@ -134,8 +134,8 @@ def source_table(incoming, atmosphere, shape, scatterers, rule: dict, sun_axis: 
         view, sun = node_directions(atmosphere, h, shape, sun_axis)
         nu = jnp.clip(jnp.sum(view * sun, axis=-1), -1.0, 1.0)
         h_nodes = jnp.broadcast_to(h, nu.shape)
-        return inscattering_source(incoming, atmosphere, h_nodes, view[..., 2], sun[..., 2], nu, scatterers=scatterers,
-                                   **rule)
+        mu = jnp.broadcast_to(view[..., 2], nu.shape)
+        return inscattering_source(incoming, atmosphere, h_nodes, mu, sun[..., 2], nu, scatterers=scatterers, **rule)
 
     return jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0]))
 
