@@ -331,13 +331,13 @@ class SkyConfig:
           0.90 times DISORT-8's time. Not for twilight: with the sun 3° below the horizon its
           median error is 6 % (p95 8.7 %; the 16 sun rows and 10 shells).
         - ``"single"``: ``SingleScattering()`` (``SkyConfig()``'s method in earlier versions):
-          order 1 over a black ground, 40 shells: (b) 8.6 ms; 29 / 21 / 36 % too dark; (a) at 10
+          order 1 over a black ground, 40 shells: (b) 5.5 ms; 29 / 21 / 36 % too dark; (a) at 10
           shells, DISORT 15 / 35 / 40 %, Monte Carlo 19 / 41 % and 26 / 49 %.
         - ``"seed"``: the seed paper's method, ``ExactOrders(orders=2, n_omega=15)`` (orders 1 and 2,
-          Rayleigh and Mie in both), 40 shells, its 32 x 60 map: (b) 0.80 s; 6.1 / 4.9 / 11 %
-          (orders >= 3 missing); the paper's whole workload, 1.0-1.5 s steady
+          Rayleigh and Mie in both), 40 shells, its 32 x 60 map: (b) 0.24 s; 6.1 / 4.9 / 11 %
+          (orders >= 3 missing); the paper's whole workload, 0.36-0.67 s steady
           (``experiments/results/bench_orders.json``).
-        - ``"draft"``: single scattering, 10 uniform shells: (b) 6 ms; 26 / 22 / 29 % (all multiple
+        - ``"draft"``: single scattering, 10 uniform shells: (b) 2.9 ms; 26 / 22 / 29 % (all multiple
           scattering missing: a quick look only).
         - ``"high"``: ``ExactOrders(orders=5, n_omega=15, phase_normalization=True)``: about 4 s;
           over the planner's grid of scenes (``skyjax.plan``, ``skyjax/data/planner_model.json``;
@@ -352,8 +352,8 @@ class SkyConfig:
 
         The isotropic table of the former ``"fast"`` is
         ``SkyConfig(scattering=IsotropicMultiple(), shell_count=10)``: (a) DISORT 1.6 / 3.7 / 4.3 %,
-        Monte Carlo 2.9 / 5.5 % and 5.4 / 13 %, 7-13 times DISORT-8's time; (b) 60 ms;
-        0.8 / 3.4 / 4.7 %.
+        Monte Carlo 2.9 / 5.5 % and 5.4 / 13 %, 7-13 times DISORT-8's time; (b) 32 ms;
+        0.8 / 3.5 / 4.7 %.
         """
         if name not in PRESETS:
             raise ValueError(f"SkyConfig.preset name must be one of {tuple(PRESETS)}, got {name!r}")
