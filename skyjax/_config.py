@@ -334,8 +334,9 @@ class SkyConfig:
           order 1 over a black ground, 40 shells: (b) 5.5 ms; 29 / 21 / 36 % too dark; (a) at 10
           shells, DISORT 15 / 35 / 40 %, Monte Carlo 19 / 41 % and 26 / 49 %.
         - ``"seed"``: the seed paper's method, ``ExactOrders(orders=2, n_omega=15)`` (orders 1 and 2,
-          Rayleigh and Mie in both), 40 shells, its 32 x 60 map: (b) 0.24 s; 6.1 / 4.9 / 11 %
-          (orders >= 3 missing); the paper's whole workload, 0.36-0.67 s steady
+          Rayleigh and Mie in both), 40 shells, its 32 x 60 map: (b) 0.24 s (for the 16 x 32 map of
+          (b)); 6.1 / 4.9 / 11 % (orders >= 3 missing); the paper's whole workload (its 32 x 60
+          map), 0.36-0.67 s steady
           (``experiments/results/bench_orders.json``).
         - ``"draft"``: single scattering, 10 uniform shells: (b) 2.9 ms; 26 / 22 / 29 % (all multiple
           scattering missing: a quick look only).
