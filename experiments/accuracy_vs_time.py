@@ -110,6 +110,9 @@ def candidates(quick=False):
     out.append(("ordinates, default (SkyConfig())", "ordinates", skyjax.SkyConfig()))
     out.append(("ordinates, preset fast", "ordinates", skyjax.SkyConfig.preset("fast")))
     out.append(("ordinates, preset fast, 14 shells", "ordinates", skyjax.SkyConfig.preset("fast", shell_count=14)))
+    fast = skyjax.SkyConfig.preset("fast")
+    out.append(("ordinates, the former fast (12 layers, 16 sun rows, no twilight share, 10 shells)", "ordinates",
+                fast.replace(shell_count=10, scattering=dataclasses.replace(fast.scattering, layers=12, sun_rows=16, twilight_share=0.0))))
     out.append(("ordinates, 16 streams", "ordinates", skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=16))))
     return out
 

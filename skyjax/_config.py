@@ -28,9 +28,9 @@ METHODS = {cls.__name__: cls for cls in (SingleScattering, IsotropicMultiple, Ex
 # has what each was measured to reach).
 PRESETS = {
     "default": dict(),
-    "fast": dict(scattering=DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=3, view_grid=(16, 13),
-                                              single_on_grid=True, twilight_share=0.0, ray_batch=512),
-                 shell_count=10, transmittance_shape=(32, 64)),
+    "fast": dict(scattering=DiscreteOrdinates(streams=10, layers=16, sun_rows=24, modes=3, view_grid=(16, 13),
+                                              single_on_grid=True, ray_batch=512),
+                 shell_count=20, transmittance_shape=(32, 64)),
     "single": dict(scattering=SingleScattering()),
     "seed": dict(scattering=ExactOrders(orders=2, n_omega=15), shell_count=40),
     "draft": dict(scattering=SingleScattering(), shell_count=10, shell_placement="uniform"),
@@ -315,21 +315,25 @@ class SkyConfig:
           rows with a twilight share of 0.45, 40 shells): (a) DISORT 0.063 / 0.54 / 0.77 %, Monte
           Carlo (views from 1° up) 0.51 / 1.06 % and 0.65 / 1.19 % (at the horizon itself median
           1.5 %, max 2.4 %); in twilight (sun -3°, ``tests/data/ordinates_reference.npz``) median
-          0.46 / 0.42 %, p95 4.7 / 3.6 %; 6.2 / 6.1 times DISORT-8's time (0.20-0.22 s per sky), 6-36 s
+          0.46 / 0.42 %, p95 4.7 / 3.6 %; 6.1-6.8 times DISORT-8's time (0.11-0.22 s per sky), 5-36 s
           to compile (quiet to loaded machine).
-        - ``"fast"``: ``DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=3,
-          view_grid=(16, 13), single_on_grid=True, twilight_share=0.0, ray_batch=512)``, 10
-          shells, a 32 x 64 transmittance table (the grid's 416 rays in one chunk):
-          (a) DISORT 0.21 / 0.65 / 1.3 % (DISORT-8 itself: 0.32 / 1.1 / 1.5 %), Monte Carlo
-          0.27 / 2.4 % and 0.37 / 2.3 % (max 3.5 / 3.4 %); 0.47 / 0.44 times DISORT-8's time
-          (min / median, ``bench_vs_disort.py --quick``), 4-6 s to compile. No ray
-          is traced per view: the single scattering's geometry comes from the view grid (the
-          exact single scattering of the 7371 rays alone takes 1.1 times DISORT-8's time). Of the
-          other candidates (docs/accuracy.md), 8 streams with 16 layers and 4 modes take 0.8-0.9
-          times DISORT-8's time at 0.36 / 1.1 / 1.5 %, 4 and 6 streams are less accurate for no
-          less time; ``shell_count=14`` halves the Monte Carlo's 95th percentile (1.2 %) at 0.85 /
-          0.90 times DISORT-8's time. Not for twilight: with the sun 3° below the horizon its
-          median error is 6 % (p95 8.7 %; the 16 sun rows and 10 shells).
+        - ``"fast"``: ``DiscreteOrdinates(streams=10, layers=16, sun_rows=24, modes=3,
+          view_grid=(16, 13), single_on_grid=True, ray_batch=512)`` (the default twilight share),
+          20 shells, a 32 x 64 transmittance table (the grid's 416 rays in one chunk):
+          (a) DISORT 0.13 / 0.58 / 0.91 % (DISORT-8 itself: 0.32 / 1.1 / 1.5 %), Monte Carlo
+          0.35 / 0.89 % and 0.73 / 1.26 % (at the horizon itself median 2.4 / 2.5 %, max 3.2 %);
+          in twilight (sun -3°) median 0.83 / 0.81 %, p95 3.8 / 3.6 % (max 14 / 13 %); 0.62 / 0.70
+          times DISORT-8's time (min / median, ``bench_vs_disort.py --quick``; 0.94 / 0.93 in the
+          candidates' run, in chunks of 16 grid rays), 3-5 s to compile. No ray is traced per view:
+          the single scattering's geometry comes from the view grid (the exact single scattering
+          of the 7371 rays alone takes 0.7-1.2 times DISORT-8's time). The 20 shells set the
+          twilight median (10 shells: 6 %), the sun rows' twilight share and 16 layers its p95 (12
+          layers 7 %, 32 layers 5.9 %; docs/accuracy.md has the candidates and what limits the
+          claim: one twilight reference, at 3° below the horizon). More shells lower the twilight
+          median (32: 0.54 %) but under a traced Atmosphere (a fit, a gradient) the grid's one
+          chunk slows 2-3 fold above 20. The former ``fast`` (12 layers, 16 rows without the
+          share, 10 shells) took 0.5-0.6 times DISORT-8's time at 0.21 / 0.65 / 1.3 %, 6 % off in
+          twilight.
         - ``"single"``: ``SingleScattering()`` (``SkyConfig()``'s method in earlier versions):
           order 1 over a black ground, 40 shells: (b) 5.5 ms; 29 / 21 / 36 % too dark; (a) at 10
           shells, DISORT 15 / 35 / 40 %, Monte Carlo 19 / 41 % and 26 / 49 %.

@@ -124,7 +124,7 @@ def test_quality_presets():
     default = skyjax.SkyConfig.preset("default")
     assert default == skyjax.SkyConfig() and default.scattering == skyjax.DiscreteOrdinates()
     fast = skyjax.SkyConfig.preset("fast")
-    assert isinstance(fast.scattering, skyjax.DiscreteOrdinates) and fast.shell_count == 10
+    assert isinstance(fast.scattering, skyjax.DiscreteOrdinates) and fast.shell_count == 20
     assert skyjax.SkyConfig.preset("single") == skyjax.SkyConfig(scattering=skyjax.SingleScattering())
     seed = skyjax.SkyConfig.preset("seed")
     assert seed.scattering == skyjax.ExactOrders(orders=2, n_omega=15) and seed.shell_count == 40 and seed.map_shape == (32, 60)

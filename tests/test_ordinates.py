@@ -244,9 +244,9 @@ def test_radiance_against_spherical_monte_carlo(albedo, key):
 def test_fast_preset_against_disort():
     # The "fast" preset, float32, reaches DISORT-8's accuracy (median 0.32 %, max 1.53 % on the
     # full grid) on DISORT's all-orders skies (96 streams, plane-parallel, black ground; the
-    # subset of test_radiance_against_disort). Measured on the full grid: median 0.21 %, max 1.32 %;
-    # the preset before it (8 streams, 16 layers, 4 modes) 0.36 / 1.48 %. The bounds are
-    # DISORT-8's accuracy.
+    # subset of test_radiance_against_disort). Measured on the full grid: median 0.13 %, max 0.91 %
+    # (this subset 0.13 / 0.88 %); with 12 layers, 16 sun rows and 10 shells 0.21 / 1.32 %, with
+    # 8 streams, 16 layers and 4 modes 0.36 / 1.48 %. The bounds are DISORT-8's accuracy.
     errors = _disort_subset_errors(skyjax.SkyConfig.preset("fast"))
     assert np.median(errors) < 0.003 and errors.max() < 0.015, (np.median(errors), errors.max())
 
@@ -254,8 +254,9 @@ def test_fast_preset_against_disort():
 def test_fast_preset_against_spherical_monte_carlo():
     # The "fast" preset's target (issue of the presets: median <= 2 %, p95 <= 5 % at DISORT-8's
     # time), sun at 10 deg, views from 1 deg up, black ground and albedo 0.3. Measured: median
-    # 0.27 / 0.37 %, p95 2.4 / 2.3 %, max 3.5 / 3.4 % (10 streams, 3 modes, 12 layers, 10 shells,
-    # the single scattering's geometry from the 16 x 13 view grid); the bounds are the target.
+    # 0.35 / 0.73 %, p95 0.89 / 1.26 %, max 1.45 / 1.80 % (10 streams, 3 modes, 16 layers, 24 sun
+    # rows, 20 shells, the single scattering's geometry from the 16 x 13 view grid; with 12
+    # layers, 16 rows and 10 shells p95 2.4 / 2.3 %); the bounds are the target.
     d = np.load(os.path.join(DATA, "multiple_scattering_reference.npz"))
     above = d["mc_view_elevation_deg"] >= 1.0
     views = skyjax.direction(jnp.deg2rad(d["mc_view_rel_azimuth_deg"]), jnp.deg2rad(d["mc_view_elevation_deg"]))
@@ -289,6 +290,17 @@ def test_twilight_against_spherical_monte_carlo(albedo, key):
     # the multiply scattered light was 35 % too bright at 440 nm (median 4.8 %, p95 33 %).
     errors = _twilight_errors(DO, albedo, key)
     assert np.median(errors) < 0.01 and np.percentile(errors, 95) < 0.05, (np.median(errors), np.percentile(errors, 95))
+
+
+@pytest.mark.parametrize("albedo, key", [(0.0, "a000"), (0.3, "a030")])
+def test_fast_preset_in_twilight(albedo, key):
+    # The same twilight for the "fast" preset; the bounds are the method's twilight target (median
+    # <= 2 %, p95 <= 5 %). Measured: median 0.83 / 0.81 %, p95 3.8 / 3.6 %. Its 20 shells set the
+    # median (10 shells: 6.1 %, the sunlit air high up is where the quadratic shells are few) and its
+    # 16 layers with the sun rows' twilight share the p95 (12 layers: 7.0 %, 32 layers: 5.9 %, with
+    # 40 shells: the blue too bright with few layers and too dark with many, docs/accuracy.md).
+    errors = _twilight_errors(skyjax.SkyConfig.preset("fast"), albedo, key)
+    assert np.median(errors) < 0.02 and np.percentile(errors, 95) < 0.05, (np.median(errors), np.percentile(errors, 95))
 
 
 # 25 s (two float64 programs of the default method): slow. The default run keeps delta-M's effect
