@@ -335,14 +335,14 @@ class SkyConfig:
           share, 10 shells) took 0.5-0.6 times DISORT-8's time at 0.21 / 0.65 / 1.3 %, 6 % off in
           twilight.
         - ``"single"``: ``SingleScattering()`` (``SkyConfig()``'s method in earlier versions):
-          order 1 over a black ground, 40 shells: (b) 5.5 ms; 29 / 21 / 36 % too dark; (a) at 10
+          order 1 over a black ground, 40 shells: (b) 5.5-9.5 ms; 29 / 21 / 36 % too dark; (a) at 10
           shells, DISORT 15 / 35 / 40 %, Monte Carlo 19 / 41 % and 26 / 49 %.
         - ``"seed"``: the seed paper's method, ``ExactOrders(orders=2, n_omega=15)`` (orders 1 and 2,
-          Rayleigh and Mie in both), 40 shells, its 32 x 60 map: (b) 0.24 s (for the 16 x 32 map of
+          Rayleigh and Mie in both), 40 shells, its 32 x 60 map: (b) 0.24-0.37 s (for the 16 x 32 map of
           (b)); 6.1 / 4.9 / 11 % (orders >= 3 missing); the paper's whole workload (its 32 x 60
           map), 0.36-0.67 s steady
           (``experiments/results/bench_orders.json``).
-        - ``"draft"``: single scattering, 10 uniform shells: (b) 2.9 ms; 26 / 22 / 29 % (all multiple
+        - ``"draft"``: single scattering, 10 uniform shells: (b) 2.9-4.4 ms; 26 / 22 / 29 % (all multiple
           scattering missing: a quick look only).
         - ``"high"``: ``ExactOrders(orders=5, n_omega=15, phase_normalization=True)``: about 4 s;
           over the planner's grid of scenes (``skyjax.plan``, ``skyjax/data/planner_model.json``;
