@@ -24,7 +24,7 @@ it reads, and writes it to ``skyjax/data/planner_model.json``:
   the model was not built from, and with every candidate's measured error on them
   (``experiments/results/planner_heldout.json``) to compare with the model's prediction.
 
-    python experiments/planner_model.py --part errors    # about 60 min on 2 CPU cores
+    python experiments/planner_model.py --part errors    # about 1.5 h on 2 CPU cores
     python experiments/planner_model.py --part timing    # about 12 min, quiet machine
     python experiments/planner_model.py --part build     # writes skyjax/data/planner_model.json
 
@@ -91,6 +91,12 @@ CANDIDATES = [
     ("orders 3, n_omega 15, normalized", dict(orders=3, n_omega=15, phase_normalization=True), "float32"),
     ("orders 5, n_omega 15, normalized", dict(orders=5, n_omega=15, phase_normalization=True), "float32"),
     ("orders 6, n_omega 32, normalized", dict(orders=6, n_omega=32, phase_normalization=True), "float32"),
+    # Every order by discrete ordinates: the fast preset, the default (SkyConfig()), 16 streams.
+    ("ordinates, fast preset", dict(scattering=dict(method="DiscreteOrdinates", streams=10, layers=16, sun_rows=24, modes=3,
+                                                    view_grid=(16, 13), single_on_grid=True, ray_batch=512),
+                                    shell_count=20, transmittance_shape=(32, 64)), "float32"),
+    ("ordinates, default", dict(scattering=dict(method="DiscreteOrdinates")), "float32"),
+    ("ordinates, 16 streams", dict(scattering=dict(method="DiscreteOrdinates", streams=16)), "float32"),
 ]
 # float64 is not a candidate: float32 differs from it by 3e-6 (resolution_study.json, "dtype"), far
 # below every candidate's error, for 1.2-2x the time.
