@@ -331,9 +331,14 @@ class SkyConfig:
           layers 7 %, 32 layers 5.9 %; docs/accuracy.md has the candidates and what limits the
           claim: one twilight reference, at 3° below the horizon). More shells lower the twilight
           median (32: 0.54 %) but under a traced Atmosphere (a fit, a gradient) the grid's one
-          chunk slows 2-3 fold above 20. The former ``fast`` (12 layers, 16 rows without the
-          share, 10 shells) took 0.5-0.6 times DISORT-8's time at 0.21 / 0.65 / 1.3 %, 6 % off in
-          twilight.
+          chunk slows 2-3 fold above 20. Deeper twilight is not vouched for: against
+          ``SkyConfig()`` on ``Atmosphere.earth()`` (with its ozone; 400 views from 1° up, 680 /
+          550 / 440 nm) the median difference is 0.3 / 3.8 / 0.3 % at sun -3° (550 nm: the
+          ozone's Chappuis band, which 16 layers resolve coarsely) and 2.7 / 13 / 11 % at -5°
+          (p95 13 / 44 / 39 %; with 24 layers 1.6 / 2.0 / 0.8 %); use ``"default"`` for the sun
+          below -3°. The former ``fast`` (12 layers, 16 rows without the share, 10 shells) took
+          0.5-0.6 times DISORT-8's time at 0.21 / 0.65 / 1.3 %, 6 % off in twilight (against
+          ``SkyConfig()`` with ozone: 9 / 47 % at 550 nm, sun -3 / -5°).
         - ``"single"``: ``SingleScattering()`` (``SkyConfig()``'s method in earlier versions):
           order 1 over a black ground, 40 shells: (b) 5.5-9.5 ms; 29 / 21 / 36 % too dark; (a) at 10
           shells, DISORT 15 / 35 / 40 %, Monte Carlo 19 / 41 % and 26 / 49 %.
