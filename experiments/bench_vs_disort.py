@@ -116,22 +116,22 @@ FAST_CANDIDATES = [
     ("streams 10, layers 12, sun rows 16, modes 3, grid 16 x 13, single on grid, 14 shells", skyjax.SkyConfig(
         scattering=skyjax.DiscreteOrdinates(streams=10, layers=12, sun_rows=16, modes=3, view_grid=(16, 13), single_on_grid=True),
         shell_count=14, transmittance_shape=(32, 64))),
-    # With the sun rows' twilight share (0.45) and more shells: what the twilight needs.
-    *[(f"streams 10, layers {layers}, sun rows {rows}, modes 3, grid 16 x 13, single on grid, twilight share 0.45, {shells} shells"
-       + (" (preset fast)" if (layers, rows, shells) == (16, 24, 20) else ""), skyjax.SkyConfig(
-        scattering=skyjax.DiscreteOrdinates(streams=10, layers=layers, sun_rows=rows, modes=3, view_grid=(16, 13), single_on_grid=True,
-                                            twilight_share=0.45), shell_count=shells, transmittance_shape=(32, 64)))
-      for layers, rows, shells in ((12, 16, 10), (12, 24, 40), (16, 24, 16), (16, 24, 20), (16, 24, 24), (16, 24, 32), (16, 24, 40),
-                                   (16, 20, 40), (24, 24, 40), (32, 24, 40))],
     ("SingleScattering(), 10 shells", skyjax.SkyConfig(scattering=skyjax.SingleScattering(), **_FAST)),
     ("IsotropicMultiple(), 10 shells", skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple(), shell_count=10)),
 ]
-# The candidates' sun rows are the quadratic map's alone, as when they were measured (and as the
-# fast preset keeps them): DiscreteOrdinates' twilight share came later.
+# The candidates above have the quadratic map's sun rows alone, as when they were measured:
+# DiscreteOrdinates' twilight share came later.
 FAST_CANDIDATES = [(label, config.replace(scattering=dataclasses.replace(config.scattering, twilight_share=0.0)))
-                   if label != "DiscreteOrdinates()" and "twilight share" not in label
-                   and isinstance(config.scattering, skyjax.DiscreteOrdinates) else (label, config)
+                   if label != "DiscreteOrdinates()" and isinstance(config.scattering, skyjax.DiscreteOrdinates) else (label, config)
                    for label, config in FAST_CANDIDATES]
+# With the sun rows' twilight share (0.45) and more shells: what the twilight needs (the fast preset among them).
+FAST_CANDIDATES[-2:-2] = [
+    (f"streams 10, layers {layers}, sun rows {rows}, modes 3, grid 16 x 13, single on grid, twilight share 0.45, {shells} shells"
+     + (" (preset fast)" if (layers, rows, shells) == (16, 24, 20) else ""), skyjax.SkyConfig(
+         scattering=skyjax.DiscreteOrdinates(streams=10, layers=layers, sun_rows=rows, modes=3, view_grid=(16, 13), single_on_grid=True,
+                                             twilight_share=0.45), shell_count=shells, transmittance_shape=(32, 64)))
+    for layers, rows, shells in ((12, 16, 10), (12, 24, 40), (16, 24, 16), (16, 24, 20), (16, 24, 24), (16, 24, 32), (16, 24, 40),
+                                 (16, 20, 40), (24, 24, 40), (32, 24, 40))]
 assert dict(FAST_CANDIDATES)["streams 10, layers 16, sun rows 24, modes 3, grid 16 x 13, single on grid, twilight share 0.45, "
                              "20 shells (preset fast)"] == FAST_PRESET.replace(
     scattering=dataclasses.replace(FAST_PRESET.scattering, ray_batch=16))

@@ -92,9 +92,7 @@ CANDIDATES = [
     ("orders 5, n_omega 15, normalized", dict(orders=5, n_omega=15, phase_normalization=True), "float32"),
     ("orders 6, n_omega 32, normalized", dict(orders=6, n_omega=32, phase_normalization=True), "float32"),
     # Every order by discrete ordinates: the fast preset, the default (SkyConfig()), 16 streams.
-    ("ordinates, fast preset", dict(scattering=dict(method="DiscreteOrdinates", streams=10, layers=16, sun_rows=24, modes=3,
-                                                    view_grid=(16, 13), single_on_grid=True, ray_batch=512),
-                                    shell_count=20, transmittance_shape=(32, 64)), "float32"),
+    ("ordinates, fast preset", skyjax.SkyConfig.preset("fast").to_dict(), "float32"),
     ("ordinates, default", dict(scattering=dict(method="DiscreteOrdinates")), "float32"),
     ("ordinates, 16 streams", dict(scattering=dict(method="DiscreteOrdinates", streams=16)), "float32"),
 ]

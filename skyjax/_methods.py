@@ -360,15 +360,15 @@ class DiscreteOrdinates(ScatteringMethod):
         ray_batch: rays (view rays, or the view grid's) whose diffuse light is looked up at once
             (a ``lax.map`` over chunks this size). 16 keeps each chunk's rows of the field's
             moments in cache, the fastest forward pass; reverse-mode gradients are faster in few
-            large chunks: the ``fast`` preset's gradient took 0.070 s with ``ray_batch=512`` (its
-            416 grid rays at once) against 0.141 s, its forward pass 0.022 against 0.018 s
-            (docs/speed.md).
+            large chunks: the ``fast`` preset's gradient is 4.2 times its forward pass with
+            ``ray_batch=512`` (its 416 grid rays at once) against 5.6 in chunks of 16, its forward
+            pass 0.010 against 0.011 s (docs/speed.md).
         twilight_share: the share of the sun rows drawn toward civil twilight (a normal
             distribution of the sun's elevation about 3 degrees below the horizon, 5 degrees wide;
             :func:`skyjax._sun_rows.sun_row_elevations`), in [0, 1). The light at a point falls
             tenfold every few degrees there: with 32 rows and no share, the twilight sky (sun at
             -3 deg) was 6.0 % off at its p95 against a spherical Monte Carlo; with 0.45, 4.7 %
-            (docs/accuracy.md). 0 for the quadratic map alone (few rows: ``fast``'s 16).
+            (docs/accuracy.md). 0 for the quadratic map alone.
         sun_interpolation: how the field is interpolated across the sun rows: ``"linear"`` (its
             logarithm's magnitude and its shape, between two rows) or ``"cubic"`` (Catmull-Rom over
             four rows, 8 row reads per point instead of 4). Cubic takes 16 streams' max error

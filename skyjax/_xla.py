@@ -6,13 +6,13 @@ Two CPU options, each measured on this package's programs (separate processes, a
 - ``xla_cpu_use_fusion_emitters=False``: XLA's elemental emitters in place of its fusion emitters
   (its MLIR code generator for fused loops), which compile these programs 1.7-2.6 times slower for
   the same running time and values (``SkyConfig()`` for 7371 views 7.8-8.7 s -> 4.4-4.7 s of XLA
-  compilation; the ``fast`` preset 5.6-6.2 -> 3.1-3.5 s; the ``seed`` preset 8.0 -> 3.0-4.5 s).
+  compilation; the former ``fast`` preset, 12 layers and 10 shells, 5.6-6.2 -> 3.1-3.5 s; the ``seed`` preset 8.0 -> 3.0-4.5 s).
 - ``xla_cpu_experimental_ynn_fusion_type=""``: no YNNPACK fusions. XLA hands element-wise
   reductions to YNNPACK, whose fusions cannot hold a gather: every table lookup's corners are
   then gathered into arrays of their own in memory and read back (the second order's 16 corners
   of 15 directions at every sample point: 16 arrays of 11.6 MB a chunk), where XLA's own loops
   read the table inside the reduction. Without them the ``seed`` preset's sky map runs 2.9-3.1 ->
-  0.60-0.73 s, ``SkyConfig()`` 0.32 -> 0.21 s and its gradient 4.6 -> 2.8 s, the ``fast``
+  0.60-0.73 s, ``SkyConfig()`` 0.32 -> 0.21 s and its gradient 4.6 -> 2.8 s, the former ``fast``
   preset's gradient 0.21-0.22 -> 0.10-0.12 s, the values equal to float32 rounding (1e-5).
 
 The options are CPU ones that other backends ignore; each is probed once (a JAX or XLA that lacks
