@@ -327,7 +327,7 @@ def part_build(cache):
     # Prediction against measurement on the held-out scenes.
     import skyjax._plan as plan_module
 
-    plan_module._load_model.cache_clear()
+    plan_module.load_model.cache_clear()
     rows = []
     for name, s in heldout_scenes():
         scene = skyjax.Scene(sun_elevation_deg_range=(s["elevation"],) * 2, viewer_altitude_m=s["altitude"],

@@ -20,8 +20,8 @@ each axis, every grid value inside the scene's range and the nearest one on eith
 wavelength of the scene is bracketed by its two neighbours of the grid), times a margin for the
 sun elevation, the axis along which the error changes fastest (horizon, twilight): between two
 grid elevations the error can peak above both ends, and how far it does is estimated from the
-grid itself by leaving each interior elevation out (:func:`elevation_margins`; up to 1.8 for
-the exact orders between -4 and 0 deg, where the error peaks near sunset). The tests check the
+grid itself by leaving each interior elevation out (:func:`elevation_margins`; at most 1.0-8.3
+across the candidates, the largest for the exact orders near sunset, where the error peaks). The tests check the
 predictions on scenes off the grid (``tests/test_plan.py``), and
 ``experiments/results/planner_heldout.json`` compares every prediction with the measured error on
 those scenes.
@@ -66,8 +66,11 @@ def elevation_margins(errors: np.ndarray) -> np.ndarray:
 
     At each interior elevation ``i`` the ratio ``errors[i] / max(errors[i - 1], errors[i + 1])``
     (the largest over the other axes) says how far the error rose above what its neighbours
-    would predict; an interval's margin is the larger ratio of its two ends (those that are
-    interior), and at least 1. ``errors``: ``[E, A, H, W]``.
+    would predict; an interval's margin is the largest ratio of its two ends and their outer
+    neighbours (those that are interior), and at least 1: a peak near sunset sits between grid
+    elevations, and the ratio at the nearest grid elevation alone underestimated it (the exact
+    orders at sun -1 deg: 1.2-1.3 times the bound from the interval's two ends). ``errors``:
+    ``[E, A, H, W]``.
     """
     n = errors.shape[0]
     ratio = np.ones(n)
@@ -75,7 +78,7 @@ def elevation_margins(errors: np.ndarray) -> np.ndarray:
         neighbours = np.maximum(errors[i - 1], errors[i + 1])
         r = np.where(neighbours > 0, errors[i] / np.where(neighbours > 0, neighbours, 1.0), 1.0)
         ratio[i] = max(float(np.max(r)), 1.0)
-    return np.maximum(ratio[:-1], ratio[1:])
+    return np.array([ratio[max(k - 1, 0):k + 3].max() for k in range(n - 1)])
 
 
 def _candidate(name: str) -> dict:

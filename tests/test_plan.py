@@ -58,12 +58,13 @@ def measured_errors(config, dtype, scenes, ozone_du, map_shape):
     return out
 
 
-# (metric, target): loose enough that the chosen programs stay cheap in CI (an isotropic table and
-# three exact orders), tight enough to need exact orders at two scenes, and every held-out scene
-# gets a plan. ("p95", 0.20) also holds (orders 3 to 6, 85 s: marked slow).
-# 33 s each (the held-out scenes' configurations compile): slow; test_model_is_current and the
-# planner's choice tests stay in the default run.
-CASES = [pytest.param("max", 0.50, marks=pytest.mark.slow), pytest.param("p95", 0.20, marks=pytest.mark.slow)]
+# (metric, target): loose enough that every held-out scene gets a plan (the model's tightest
+# bounds at the sunset scene, sun 1.5 deg: max 0.55, p95 0.30, median 0.13), tight enough that the
+# scenes call for different configurations (an isotropic table, the fast preset, 16 streams).
+# About 30 s each (the held-out scenes' configurations compile): slow; test_model_is_current and
+# the planner's choice tests stay in the default run.
+CASES = [pytest.param("max", 0.6, marks=pytest.mark.slow), pytest.param("p95", 0.4, marks=pytest.mark.slow),
+         pytest.param("median", 0.15, marks=pytest.mark.slow)]
 
 
 @pytest.mark.parametrize("metric,target", CASES)
@@ -174,14 +175,8 @@ def test_model_is_current():
 
     for c in load_model()["candidates"]:
         assert skyjax.candidate_config(c["name"]) == skyjax.SkyConfig.from_dict(c["config"]), c["name"]
-    # The model's errors are against the reference preset of its day, whose exact orders had the
-    # uniform sun axis (in twilight, sun -3 deg, its multiply scattered light 1.42-1.47 times the
-    # Monte Carlo's, total median error 9 %); the preset now has the horizon rows (0.94-0.99, 0.7 %).
-    # Until experiments/planner_model.py is run again the model's twilight errors stand against the
-    # former reference (docs/planning.md): this names it, and any other change of the preset fails.
-    reference = skyjax.SkyConfig.preset("reference")
-    measured = reference.replace(scattering=dataclasses.replace(reference.scattering, sun_axis="uniform"))
-    assert measured == skyjax.SkyConfig.from_dict(load_model()["reference_config"])
+    # The model's errors are against the reference preset: a changed preset makes it stale too.
+    assert skyjax.SkyConfig.preset("reference") == skyjax.SkyConfig.from_dict(load_model()["reference_config"])
     assert as_json(skyjax.SkyConfig.from_dict(as_json(skyjax.SkyConfig.preset("reference")))) == as_json(
         skyjax.SkyConfig.preset("reference"))
 
