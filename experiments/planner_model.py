@@ -24,8 +24,8 @@ it reads, and writes it to ``skyjax/data/planner_model.json``:
   the model was not built from, and with every candidate's measured error on them
   (``experiments/results/planner_heldout.json``) to compare with the model's prediction.
 
-    python experiments/planner_model.py --part errors    # about 1.5 h on 2 CPU cores
-    python experiments/planner_model.py --part timing    # about 12 min, quiet machine
+    python experiments/planner_model.py --part errors    # about 2.5 h on 2 CPU cores
+    python experiments/planner_model.py --part timing    # about 20 min, quiet machine
     python experiments/planner_model.py --part build     # writes skyjax/data/planner_model.json
 
 Each part checkpoints what it has measured (``--cache``, default ``~/.cache/skyjax/planner``)
