@@ -567,7 +567,7 @@ def _add_plan_parser(sub):
                    help="relative radiance error to meet, in (0, 1]")
     p.add_argument("--metric", choices=("median", "p95", "max"), default="p95",
                    help="statistic of the error over the sky that must meet --target")
-    p.add_argument("--sun-elevation", type=_pair("--sun-elevation", -90.0, 90.0), default="0:90",
+    p.add_argument("--sun-elevation", type=_pair("--sun-elevation", -90.0, 90.0), default="10:90",
                    help="sun elevations [deg]: VALUE or LOW:HIGH")
     p.add_argument("--aerosol-density", type=_pair("--aerosol-density", 0.0, 1000.0), default="0:1",
                    help="aerosol density multipliers (1 = default Earth aerosol): VALUE or LOW:HIGH")

@@ -169,7 +169,7 @@ def test_compilation_cache_stores_programs_for_the_next_process(tmp_path):
 
 
 def test_plan_with_its_defaults_writes_a_config_that_render_reads(tmp_path, capsys):
-    # The default target (95th percentile within 10 % over the sky, sun 0-90 deg) has a plan, and
+    # The default target (95th percentile within 10 % over the sky, sun 10-90 deg) has a plan, and
     # what --write writes is one flag away from a render.
     assert main(["plan", "--write", str(tmp_path / "plan.json")]) == 0
     written = json.loads((tmp_path / "plan.json").read_text())
