@@ -159,17 +159,21 @@ class DisortSky:
         self._zero = torch.zeros((1, 1), dtype=torch.float64)
         self._one = torch.ones((1, 1), dtype=torch.float64)
 
-    def __call__(self, sun_zenith_deg: float) -> np.ndarray:
+    def __call__(self, sun_zenith_deg: float, ground_albedo: float = 0.0) -> np.ndarray:
         """Diffuse downwelling radiance at the ground ``[wavelength, view_zenith, rel_azimuth]``
-        [1/sr per unit solar irradiance normal to the beam]."""
+        [1/sr per unit solar irradiance normal to the beam], over a Lambertian ground of
+        ``ground_albedo`` (black by default, as the reference files)."""
         sza = float(sun_zenith_deg)
         if not 0.0 <= sza < 90.0:
             raise ValueError(f"sun_zenith_deg must be in [0, 90) [deg], got {sun_zenith_deg!r}")
+        if not 0.0 <= ground_albedo <= 1.0:
+            raise ValueError(f"ground_albedo must be in [0, 1], got {ground_albedo!r}")
+        albedo = torch.full((1, 1), float(ground_albedo), dtype=torch.float64)
         umu0 = torch.tensor([np.cos(np.deg2rad(sza))], dtype=torch.float64)
         phi0 = torch.zeros(1, dtype=torch.float64)
         out = []
         for prop, solver in zip(self._props, self._solvers):
-            solver.forward(prop, umu0=umu0, phi0=phi0, fbeam=self._one, albedo=self._zero, fluor=self._zero, fisot=self._zero)
+            solver.forward(prop, umu0=umu0, phi0=phi0, fbeam=self._one, albedo=albedo, fluor=self._zero, fisot=self._zero)
             rad = solver.gather_rad()[0, 0, :, 0, :]  # [phi, umu]
             out.append(rad.numpy().T)  # [view zenith, phi]
         out = np.stack(out)

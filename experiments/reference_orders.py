@@ -28,7 +28,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 import jax.numpy as jnp  # noqa: E402
-import torch  # noqa: E402
 
 import _disort  # noqa: E402
 import skyjax  # noqa: E402
@@ -47,17 +46,12 @@ CONFIGS = {
 
 def disort_sky(atmosphere, albedo):
     """DISORT-32's diffuse radiance ``[L, view zenith, azimuth]`` of ``atmosphere``'s Rayleigh column."""
-    for w, beta in zip(WAVELENGTHS_NM, np.asarray(atmosphere.rayleigh_scattering, dtype=np.float64)):
-        _disort.RAYLEIGH_BETA[w] = float(beta)  # the same sea-level coefficient as skyjax's
+    # The same sea-level Rayleigh coefficients on both sides (_disort's lambda^-4 law off its table).
+    disort_beta = [_disort.rayleigh_beta(w) for w in WAVELENGTHS_NM]
+    if not np.allclose(disort_beta, np.asarray(atmosphere.rayleigh_scattering, dtype=np.float64), rtol=1e-6):
+        raise ValueError(f"Rayleigh coefficients differ: DISORT {disort_beta}, skyjax {atmosphere.rayleigh_scattering}")
     sky = _disort.DisortSky(VIEW_ZENITH_DEG, AZIMUTH_DEG, WAVELENGTHS_NM, streams=32, layers=50, aerosol_density=0.0)
-    umu0 = torch.tensor([np.cos(np.deg2rad(SUN_ZENITH_DEG))], dtype=torch.float64)
-    ground = torch.full((1, 1), albedo, dtype=torch.float64)
-    out = []
-    for prop, solver in zip(sky._props, sky._solvers):
-        solver.forward(prop, umu0=umu0, phi0=torch.zeros(1, dtype=torch.float64), fbeam=sky._one, albedo=ground,
-                       fluor=sky._zero, fisot=sky._zero)
-        out.append(solver.gather_rad()[0, 0, :, 0, :].numpy().T)
-    return np.stack(out)
+    return sky(SUN_ZENITH_DEG, ground_albedo=albedo)
 
 
 def main(argv=None):
