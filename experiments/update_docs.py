@@ -4,7 +4,7 @@ model (run after the benchmarks).
 Each table sits between a pair of markers, ``<!-- name -->`` and ``<!-- /name -->``, in one page:
 
 - docs/speed.md: ``bench_single``, ``bench_orders``, ``bench_jit``
-- docs/accuracy.md: ``resolution``
+- docs/accuracy.md: ``resolution``, ``reference_orders_disort``, ``reference_orders_mc``
 - docs/effects.md: ``bench_effects`` (the table of ``experiments/bench_effects.py --table``)
 - docs/cli.md: ``bench_memory``
 - docs/planning.md: ``planner`` (needs ``import skyjax``: the planner's model and its predictions; if
@@ -215,10 +215,38 @@ def memory_table():
     return "\n".join(out) + "\n"
 
 
+def reference_orders_disort_table():
+    """Exact orders with and without the tail against DISORT-32 (experiments/reference_orders.py)."""
+    b = _load("reference_orders.json")
+    waves = [f"{w:g}" for w in b["wavelengths_nm"]]
+    head = " | ".join(f"{w} nm, albedo {a:g}" for a in (0.3, 0.0) for w in waves)
+    out = [f"| configuration | {head} |", "|---" * (1 + 2 * len(waves)) + "|"]
+    for config in dict.fromkeys(r["config"] for r in b["rows"]):
+        cells = []
+        for a in (0.3, 0.0):
+            r = next(r for r in b["rows"] if r["config"] == config and r["ground_albedo"] == a)
+            cells += [f"{100 * r['median'][w]:.2f} / {100 * r['max'][w]:.2f} %" for w in waves]
+        out.append(f"| `{config}` | " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
+def reference_orders_mc_table():
+    """The presets of exact orders, with and without the tail, against the spherical Monte Carlo."""
+    configs = _load("reference_orders.json")["montecarlo"]["configs"]
+    keys = [("a000", "sun 10°, black"), ("a030", "sun 10°, albedo 0.3"), ("twilight_a000", "sun -3°, black"),
+            ("twilight_a030", "sun -3°, albedo 0.3")]
+    out = ["| configuration | " + " | ".join(label for _, label in keys) + " |", "|---" * (1 + len(keys)) + "|"]
+    for config, stats in configs.items():
+        out.append(f"| `{config}` | " + " | ".join(
+            f"{100 * stats[k]['median']:.2f} / {100 * stats[k]['p95']:.2f} / {100 * stats[k]['max']:.2f} %" for k, _ in keys) + " |")
+    return "\n".join(out) + "\n"
+
+
 # page (under docs/) -> [(marker, function returning the block's text)]
 PAGES = {
     "speed.md": [("bench_single", single_table), ("bench_orders", orders_table), ("bench_jit", jit_section)],
-    "accuracy.md": [("resolution", resolution_section)],
+    "accuracy.md": [("resolution", resolution_section), ("reference_orders_disort", reference_orders_disort_table),
+                    ("reference_orders_mc", reference_orders_mc_table)],
     "effects.md": [("bench_effects", effects_table)],
     "planning.md": [("planner", planner_section)],
     "cli.md": [("bench_memory", memory_table)],

@@ -349,16 +349,19 @@ class SkyConfig:
           (``experiments/results/bench_orders.json``).
         - ``"draft"``: single scattering, 10 uniform shells: (b) 2.9-4.4 ms; 26 / 22 / 29 % (all multiple
           scattering missing: a quick look only).
-        - ``"high"``: ``ExactOrders(orders=5, n_omega=15, phase_normalization=True)``: about 4 s;
-          over the planner's grid of scenes (``skyjax.plan``, ``skyjax/data/planner_model.json``;
-          worst wavelength 380-800 nm, viewer at 10 m or 10 km) median errors at most
-          1.7 % (clear day, sun >= 10°), 1.6 % (sun 0-10°), 2.7 % (aerosol up to 8x), 3.2 %
-          (twilight), 95th percentiles 4.3 / 5.2 / 33 / 16 %. Without the normalization the same
+        - ``"high"``: ``ExactOrders(orders=5, n_omega=15, phase_normalization=True,
+          sun_axis="horizon")``: about 4 s; against the spherical Monte Carlo (views from 1° up,
+          black ground / albedo 0.3) median 0.43 / 0.54 %, 95th percentile 1.3 / 1.7 % (sun 10°),
+          0.53 / 0.73 % and 4.9 / 3.9 % (sun -3°, Rayleigh;
+          ``experiments/results/reference_orders.json``). Without the normalization the same
           orders reach 95th percentiles of 280 % in aerosol-dominated skies (the energy gained at
           each gathered scattering compounds over the orders).
         - ``"reference"``: ``ExactOrders(orders=6, n_omega=64)``, 100 shells, fine transmittance
-          table (use it in float64): within 0.04 % (median) and 0.54 % (max) of DISORT, 0.3 % /
-          2.9 % of a spherical Monte Carlo (``experiments/results/validate_disort.json``).
+          table (use it in float64): within 0.04 % (median) and 0.54 % (max) of DISORT over a black
+          ground, 0.3 % / 2.9 % of a spherical Monte Carlo
+          (``experiments/results/validate_disort.json``). Over a ground of albedo 0.3 at 380 nm six
+          orders are 2.4 % too dark against DISORT-32; ``.replace`` its method with
+          ``tail="geometric"`` for 0.2 % (``experiments/results/reference_orders.json``).
 
         The isotropic table of the former ``"fast"`` is
         ``SkyConfig(scattering=IsotropicMultiple(), shell_count=10)``: (a) DISORT 1.6 / 3.7 / 4.3 %,

@@ -39,7 +39,7 @@ from ._direction_table import SUN_AXES, lookup_direction_table, lookup_sun_table
 from ._inscatter import inscattering_source
 from ._integrator import direct_ground_irradiance, ground_reflection, source_segments
 from ._isotropic import isotropic_multiple_scattering_table, lookup_multiple_scattering
-from ._order_tables import lookup_single_scattering, order_tables
+from ._order_tables import TAIL_MIN_ORDERS, TAILS, lookup_single_scattering, order_tables
 from ._ordinates import diffuse_source, lookup_ground_irradiance, ordinate_tables, peak_scattered_segments, scaled_view_segments
 from ._quadrature import DIRECTION_SETS
 from ._rays import Shells, ray_zenith_cosines
@@ -228,6 +228,13 @@ class ExactOrders(ScatteringMethod):
             twilight the light at a point falls about tenfold between two uniform rows, and with
             them the multiply scattered light comes out 1.4-1.6 times the spherical Monte Carlo's
             at sun -3 deg; with the horizon rows 0.90-1.04 (docs/accuracy.md), for 3 % more time.
+        tail: ``"none"`` (orders after the ``orders``-th left out) or ``"geometric"`` (added as a
+            geometric series whose ratio is that of the last two orders at each table node, the
+            acceleration of successive-orders codes; needs ``orders >= 4``). Six orders over a
+            Lambertian ground of albedo 0.3 leave 2.4 % of a Rayleigh sky at 380 nm out; with the
+            tail 0.22 %, ten orders without it 0.38 % (``experiments/reference_orders.py``). From four
+            orders on the ratio has settled; three orders with the tail overshoot (a white ground:
+            +48 % against -3 % without).
     """
 
     orders: int = 2
@@ -239,6 +246,7 @@ class ExactOrders(ScatteringMethod):
     phase_normalization: bool = False
     ray_batch: int = 16
     sun_axis: str = "uniform"
+    tail: str = "none"
 
     def __post_init__(self):
         _positive_int("ExactOrders", "orders", self.orders, 2)
@@ -258,6 +266,11 @@ class ExactOrders(ScatteringMethod):
         if not isinstance(self.phase_normalization, bool):
             raise ValueError(f"ExactOrders.phase_normalization must be True or False, got {self.phase_normalization!r}")
         _positive_int("ExactOrders", "ray_batch", self.ray_batch, 1)
+        if self.tail not in TAILS:
+            raise ValueError(f"ExactOrders.tail must be one of {TAILS}, got {self.tail!r}")
+        if self.tail != "none" and self.orders < TAIL_MIN_ORDERS:
+            raise ValueError(f"ExactOrders.tail={self.tail!r} needs orders >= {TAIL_MIN_ORDERS} (the ratio of "
+                             f"orders 3 and 2 is not yet the series' own), got orders={self.orders}")
 
     @property
     def highest_order(self) -> int:
@@ -266,7 +279,10 @@ class ExactOrders(ScatteringMethod):
     def truncated(self, orders):
         if orders < 2:
             return SingleScattering()
-        return dataclasses.replace(self, orders=min(orders, self.orders))
+        if orders >= self.orders:
+            return self
+        # At most `orders` orders: none of the tail's extrapolated ones.
+        return dataclasses.replace(self, orders=orders, tail="none")
 
     @property
     def rule(self) -> dict:
@@ -279,7 +295,7 @@ class ExactOrders(ScatteringMethod):
         return order_tables(atmosphere, transmittance, orders=self.orders, shape=self.table_shape,
                             shells=Shells(self.shells, config.shell_placement), species=config.species,
                             ground=config.has("ground"), shadow=config.has("shadow"), rule=self.rule,
-                            sun_axis=self.sun_axis)
+                            sun_axis=self.sun_axis, tail=self.tail)
 
     def view_ray_batch(self, requested, count):
         # Each ray of the second order holds [samples, n_omega, 16 corners] lookups: fewer at once.

@@ -51,6 +51,17 @@ from ._safe import safe_sqrt
 from ._transmittance import TransmittanceTable
 
 
+TAILS = ("none", "geometric")
+# The largest ratio of consecutive orders the geometric tail extrapolates with (a tail of at most
+# 9 times the last order): beyond it the series converges too slowly for its last two terms to
+# tell its sum (a white ground without absorption, ratio -> 1).
+GEOMETRIC_TAIL_MAX_RATIO = 0.9
+# The fewest orders the tail extrapolates from: the ratio of orders 3 and 2 is not yet the
+# series' own (order 2 still carries the single scattering's angular shape; over a white ground
+# three orders and the tail leave +48 % of the escaping flux, four orders and the tail +0.14 %).
+TAIL_MIN_ORDERS = 4
+
+
 class SingleScatteringTable(eqx.Module):
     """Phase-less order-1 light ``[n_h, n_mu, n_mus, n_nu, L, C]`` [1/sr x sr = -] (a
     :class:`~skyjax._direction_table.DirectionTable`): single scattering by each of the static
@@ -164,10 +175,24 @@ def radiance_table(source: DirectionTable, ground: DirectionTable | None, atmosp
     return jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0]))
 
 
+def geometric_tail(last, before, max_ratio=GEOMETRIC_TAIL_MAX_RATIO):
+    """The orders after the last one computed, summed as a geometric series: ``last r / (1 - r)``
+    with ``r = last / before`` the ratio of the last two orders at each node, clipped to
+    ``[0, max_ratio]`` (0 where ``before`` is not positive). Value and derivative finite everywhere:
+    the ratio's division never sees a zero (the double where of :mod:`skyjax._safe`)."""
+    positive = before > 0
+    ratio = jnp.where(positive, last / jnp.where(positive, before, 1.0), 0.0)
+    ratio = jnp.clip(ratio, 0.0, max_ratio)
+    return last * ratio / (1.0 - ratio)
+
+
 def order_tables(atmosphere, table: TransmittanceTable, *, orders: int, shape, shells: Shells, species, ground: bool,
-                 shadow: bool, rule: dict, sun_axis: str = "uniform") -> OrderTables:
+                 shadow: bool, rule: dict, sun_axis: str = "uniform", tail: str = "none") -> OrderTables:
     """Precompute :class:`OrderTables` for ``orders >= 2`` on the direction-table ``shape`` and
-    ``sun_axis``, the table rays through ``shells``, the direction sum set by ``rule``."""
+    ``sun_axis``, the table rays through ``shells``, the direction sum set by ``rule``; ``tail``
+    (one of :data:`TAILS`): ``"geometric"`` adds the orders after the ``orders``-th as a geometric
+    series of the ratio of the last two at each table node (:func:`geometric_tail`), ``"none"``
+    leaves them out."""
     n_mus = shape[2]
     scatterers = tuple(s for s in species if s != "ozone")
     single = single_scattering_table(atmosphere, table, shape, shells, species, ground, shadow, sun_axis)
@@ -204,12 +229,19 @@ def order_tables(atmosphere, table: TransmittanceTable, *, orders: int, shape, s
     e_prev = irradiance(table_lookup(i_prev))
 
     def step(carry, _):
-        i_prev, e_prev, q_sum, e_sum = carry
+        i_prev, e_prev, q_sum, e_sum, q_last, e_before = carry
         q, i_next, e_next = next_order(i_prev, e_prev)
-        return (i_next, e_next, q_sum + q, add(e_sum, e_next)), None
+        return (i_next, e_next, q_sum + q, add(e_sum, e_next), q, e_prev), None
 
+    # The carry also keeps the last order's source table and the irradiance before the last, for
+    # the geometric tail (q_{N-1} and E_{N-2} when the scan ends).
     q_sum = jnp.zeros(q2.shape, q2.dtype)
-    (i_prev, e_prev, q_sum, e_sum), _ = jax.lax.scan(step, (i_prev, e_prev, q_sum, add(e1, e_prev)), None,
-                                                     length=orders - 3)
-    q_sum = q_sum + source_table(table_lookup(i_prev), atmosphere, shape, scatterers, rule, sun_axis)
+    carry = (i_prev, e_prev, q_sum, add(e1, e_prev), q2, e1)
+    (i_prev, e_prev, q_sum, e_sum, q_before, e_before), _ = jax.lax.scan(step, carry, None, length=orders - 3)
+    q_last = source_table(table_lookup(i_prev), atmosphere, shape, scatterers, rule, sun_axis)
+    q_sum = q_sum + q_last
+    if tail == "geometric":
+        q_sum = q_sum + geometric_tail(q_last, q_before)
+        if e_sum is not None:
+            e_sum = e_sum + geometric_tail(e_prev, e_before)
     return OrderTables(single=single, source=stored(q_sum), ground=stored(e_sum, 0))

@@ -2,11 +2,13 @@
 
 import os
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import skyjax
+from skyjax._order_tables import GEOMETRIC_TAIL_MAX_RATIO, geometric_tail
 
 from helpers import thin_limit_growth, views_from_zenith_azimuth, with_method
 
@@ -16,6 +18,31 @@ DATA = os.path.join(os.path.dirname(__file__), "data", "multiple_scattering_refe
 ORDERS = skyjax.SkyConfig(scattering=skyjax.ExactOrders(orders=5, n_omega=32))
 SMALL = skyjax.SkyConfig(shell_count=16, scattering=skyjax.ExactOrders(orders=3, n_omega=16, table_shape=(8, 16, 8, 8),
                                                                       shells=12))
+
+
+def test_geometric_tail_sums_a_geometric_series_and_stays_finite():
+    # A geometric series a r^k: given its terms N-1 and N, the tail is the closed-form sum of the
+    # terms after N, a r^(N+1) / (1 - r). Where the ratio exceeds the clip, the tail is the clip's
+    # (9 times the last term); a zero or negative term before gives no tail, with finite gradients.
+    a, n = 2.0, 6
+    for r in (0.0, 0.1, 0.45, 0.8):
+        np.testing.assert_allclose(float(geometric_tail(jnp.float32(a * r ** n), jnp.float32(a * r ** (n - 1)))),
+                                   a * r ** (n + 1) / (1.0 - r), rtol=1e-5, atol=1e-30)
+    r_max = GEOMETRIC_TAIL_MAX_RATIO
+    assert float(geometric_tail(jnp.float32(1.0), jnp.float32(1.0))) == pytest.approx(r_max / (1.0 - r_max), rel=1e-6)
+    last = jnp.array([1.0, 1.0, 0.0, 0.5])
+    before = jnp.array([0.0, -1.0, 0.0, 1.0])
+    np.testing.assert_array_equal(np.asarray(geometric_tail(last, before))[:3], 0.0)
+    grads = jax.grad(lambda x, y: jnp.sum(geometric_tail(x, y)), argnums=(0, 1))(last, before)
+    assert all(bool(jnp.all(jnp.isfinite(g))) for g in grads), grads
+    # At r = 0.5 (last 0.5, before 1): d/dlast of last^2 / (before - last) = 3, d/dbefore = -1.
+    np.testing.assert_allclose([float(grads[0][3]), float(grads[1][3])], [3.0, -1.0], rtol=1e-6)
+    with pytest.raises(ValueError, match="tail='geometric' needs orders >= 4"):
+        skyjax.ExactOrders(orders=3, tail="geometric")
+    with pytest.raises(ValueError, match="ExactOrders.tail must be one of"):
+        skyjax.ExactOrders(orders=5, tail="linear")
+    # At most 3 orders (a render's --orders 3) computes none of the tail's extrapolated orders.
+    assert skyjax.ExactOrders(orders=5, tail="geometric").truncated(3) == skyjax.ExactOrders(orders=3)
 
 
 # 41 s in the default run: slow. The default run keeps the exact orders' thin-atmosphere limit
@@ -87,15 +114,10 @@ def test_high_preset_in_twilight_against_the_monte_carlo(x64, albedo, key):
     assert np.median(errors) < 0.015 and errors.max() < 0.12, (np.median(errors), errors.max())
 
 
-# 39 s; the same conservation law is checked on DiscreteOrdinates in the default run (test_ordinates): slow.
-@pytest.mark.slow
-def test_energy_is_conserved_over_a_white_ground(x64):
-    # Conservative scattering (no absorption: aerosol extinction = scattering, no ozone) over a
-    # Lambertian ground of albedo 1 absorbs nothing, so in the plane-parallel limit all of the
-    # incident mu_s F0 leaves through the top: F_up(top) = mu_s (per unit solar irradiance). The
-    # upward flux is the radiance seen looking down from the top, integrated by Gauss-Legendre
-    # (8 cosines x 8 azimuths). Measured: 8 orders leave 1e-4 .. 2e-4 (the tail beyond order 8 and
-    # the tables' interpolation); 2 orders miss 5-12 %. Tolerance 1e-3.
+def _white_ground_upward_views():
+    """A conservative plane-parallel atmosphere (no absorption: aerosol extinction = scattering,
+    no ozone) over a white Lambertian ground, and the views looking down from its top with their
+    Gauss-Legendre flux weights (8 cosines x 8 azimuths)."""
     atm = skyjax.Atmosphere.earth((550.0, 680.0), bottom_radius_m=1e10, top_radius_m=1e10 + 1e5, ozone_du=0.0,
                                   mie_scattering=4.44e-6, mie_extinction=4.44e-6, ground_albedo=1.0)
     x, w = np.polynomial.legendre.leggauss(8)
@@ -104,7 +126,19 @@ def test_energy_is_conserved_over_a_white_ground(x64):
     m, p = np.meshgrid(mu, phi, indexing="ij")
     s = np.sqrt(1.0 - m * m)
     down = np.stack([s * np.sin(p), s * np.cos(p), -m], axis=-1)
-    weights = w_mu[:, None] * m * (2.0 * np.pi / 8)
+    return atm, down, w_mu[:, None] * m * (2.0 * np.pi / 8)
+
+
+# 39 s; the same conservation law is checked on DiscreteOrdinates in the default run (test_ordinates): slow.
+@pytest.mark.slow
+def test_energy_is_conserved_over_a_white_ground(x64):
+    # Conservative scattering (no absorption: aerosol extinction = scattering, no ozone) over a
+    # Lambertian ground of albedo 1 absorbs nothing, so in the plane-parallel limit all of the
+    # incident mu_s F0 leaves through the top: F_up(top) = mu_s (per unit solar irradiance). The
+    # upward flux is the radiance seen looking down from the top, integrated by Gauss-Legendre
+    # (8 cosines x 8 azimuths). Measured: 8 orders leave +6.6e-4 / +7.1e-4 at 550 / 680 nm (the
+    # tables' interpolation, less the tail beyond order 8); 2 orders miss 5-12 %. Tolerance 1e-3.
+    atm, down, weights = _white_ground_upward_views()
     sun_elevation = 60.0
     config = skyjax.SkyConfig(shell_count=24, scattering=skyjax.ExactOrders(orders=8, n_omega=32, table_shape=(12, 24, 12, 8),
                                                                             shells=16))
@@ -113,6 +147,27 @@ def test_energy_is_conserved_over_a_white_ground(x64):
     np.testing.assert_allclose(flux, 1.0, atol=1e-3)
     L2 = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, sun_elevation), down, with_method(config, orders=2), altitude_m=1e5))
     assert np.all(np.einsum("ijl,ij->l", L2, weights) / np.sin(np.deg2rad(sun_elevation)) < 0.97)  # the test can fail
+
+
+# 40 s (four orders' tables, twice): slow. The tail's closed form is in the default run above.
+@pytest.mark.slow
+def test_geometric_tail_completes_the_orders_over_a_white_ground(x64):
+    # The conservation law above, with four orders: without the tail 1.2 % (550 nm) of the
+    # escaping flux is missing; with it the flux is within 1.5e-3 of the incident (measured
+    # +1.4e-3 / +1.2e-3 at 550 / 680 nm; eight orders without the tail leave +7e-4, the tables'
+    # interpolation). Tolerance 2.5e-3: the tail's own error (a ratio that is still settling at the
+    # fourth order) on top of the tables'.
+    atm, down, weights = _white_ground_upward_views()
+    sun_elevation = 60.0
+
+    def escaping(tail):
+        config = skyjax.SkyConfig(shell_count=24, scattering=skyjax.ExactOrders(
+            orders=4, n_omega=32, table_shape=(12, 24, 12, 8), shells=16, tail=tail))
+        L = np.asarray(skyjax.radiance(atm, skyjax.sun_direction(0.0, sun_elevation), down, config, altitude_m=1e5))
+        return np.einsum("ijl,ij->l", L, weights) / np.sin(np.deg2rad(sun_elevation))
+
+    np.testing.assert_allclose(escaping("geometric"), 1.0, atol=2.5e-3)
+    assert escaping("none")[0] < 0.99  # the test can fail: four orders alone miss more than 1 %
 
 
 # 17 s: slow. The thin-limit growth stays in the default run for order 2 (test_second) and the

@@ -16,7 +16,9 @@ SECOND = skyjax.SkyConfig(shell_count=8, scattering=skyjax.ExactOrders(orders=2,
 ISOTROPIC = SMALL.replace(scattering=skyjax.IsotropicMultiple(table_shape=(6, 8), directions=8, shells=6))
 
 
-FOURTH = with_method(SECOND, orders=4)
+# With the geometric tail: its ratio of the last two orders meets tables that are 0 in deep
+# twilight (the planet's shadow), where its division must not see a zero.
+FOURTH = with_method(SECOND, orders=4, tail="geometric")
 # The horizon sun rows: a log, its floor and a monotone cubic across rows, and suns below the
 # lowest row (-9.9 deg for the Earth, held there).
 HORIZON = with_method(SECOND, sun_axis="horizon")
