@@ -18,7 +18,8 @@ planner runs the preset in float64): median, 95th percentile and max.
 
     python experiments/reference_orders.py [--out FILE] [--reference DIR]
 
-Needs the ``bench`` extra (pydisort); about 12 minutes on a 2-core CPU.
+Needs the ``bench`` extra (pydisort); about 10 minutes on a 2-core CPU (the DISORT part 2 minutes,
+each Monte Carlo configuration 1.5-2 minutes).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import skyjax
-from skyjax._cli import METHOD_OPTIONS, PRESET_NAMES, SCATTERING_METHODS, _base_config, build_parser, main
+from skyjax._cli import METHOD_OPTIONS, PRESET_NAMES, SCATTERING_METHODS, CommandLineError, _base_config, build_parser, main
 
 
 # 28 s (the default 256 x 512 map, 40 shells): slow. The render path, EXR and PNG output are kept in
@@ -216,6 +216,10 @@ def test_every_method_and_its_options_are_reachable():
                                     "--scattering-option", 'direction_set="gauss"'])
     assert config.scattering == skyjax.ExactOrders(orders=3, n_omega=8, phase_normalization=True, shells=6,
                                                    table_shape=(8, 8, 8, 4), direction_set="gauss")
+    assert _parsed_config(["render", "--scattering", "exact", "--orders", "4", "--scattering-option", 'tail="geometric"'])[
+        0].scattering == skyjax.ExactOrders(orders=4, tail="geometric")
+    with pytest.raises(CommandLineError, match="needs orders >= 4"):
+        _parsed_config(["render", "--scattering", "exact", "--orders", "3", "--scattering-option", 'tail="geometric"'])
     assert dtype == "float32" and config.shell_count == 40
     assert _parsed_config(["render", "--scattering", "single"])[0].scattering == skyjax.SingleScattering()
     assert _parsed_config(["render"])[0].scattering == skyjax.DiscreteOrdinates()  # render's and batch's default
