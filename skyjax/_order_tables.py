@@ -57,8 +57,9 @@ TAILS = ("none", "geometric")
 # tell its sum (a white ground without absorption, ratio -> 1).
 GEOMETRIC_TAIL_MAX_RATIO = 0.9
 # The fewest orders the tail extrapolates from: the ratio of orders 3 and 2 is not yet the
-# series' own (order 2 still carries the single scattering's angular shape; over a white ground
-# three orders and the tail leave +48 % of the escaping flux, four orders and the tail +0.14 %).
+# series' own (order 2 still carries the single scattering's angular shape): over a white ground
+# the flux escaping the top comes out 48 % above the incident with three orders and the tail,
+# 0.14 % above with four (tests/test_orders.py).
 TAIL_MIN_ORDERS = 4
 
 
