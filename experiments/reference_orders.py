@@ -55,11 +55,16 @@ CONFIGS = {
     "ExactOrders(orders=6, n_omega=32, tail='geometric')": skyjax.SkyConfig(
         scattering=skyjax.ExactOrders(orders=6, n_omega=32, tail="geometric")),
 }
+
+
+def with_tail(config, tail):
+    """``config`` with its exact-orders method's ``tail`` set."""
+    return config.replace(scattering=dataclasses.replace(config.scattering, tail=tail))
+
+
 # The presets of exact orders, each without the tail and with it.
-SPHERICAL_CONFIGS = {
-    f'preset("{name}"), tail="{tail}"': dataclasses.replace(
-        skyjax.SkyConfig.preset(name), scattering=dataclasses.replace(skyjax.SkyConfig.preset(name).scattering, tail=tail))
-    for name in ("reference", "high") for tail in ("none", "geometric")}
+SPHERICAL_CONFIGS = {f'preset("{name}"), tail="{tail}"': with_tail(skyjax.SkyConfig.preset(name), tail)
+                     for name in ("reference", "high") for tail in ("none", "geometric")}
 
 
 def disort_sky(atmosphere, albedo):
