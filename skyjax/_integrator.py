@@ -19,7 +19,9 @@ The single-scattering table, the source and radiance tables of every order, the 
 multiple-scattering table, the view rays of every product and the aerial perspective all
 integrate here: :func:`trace_rays` (shell crossings from a start point) or :func:`integrate_samples`
 (any sample points), then :func:`direct_ground_irradiance`, :func:`source_segments` and
-:func:`ground_reflection` for the quantities their ends need.
+:func:`ground_reflection` for the quantities their ends need. The single-scattering table's
+nodes take :func:`node_single_scattering`, the same integrals with the suns as the arrays' last
+axis.
 """
 
 from __future__ import annotations
@@ -29,9 +31,9 @@ import jax
 import jax.numpy as jnp
 
 from ._atmosphere import extinction_per_species
-from ._rays import RaySamples, Shells, ray_samples, view_ray_columns
+from ._rays import RaySamples, Shells, ray_samples, sun_visible_fraction, view_ray_columns
 from ._safe import loglinear_segment_integral
-from ._transmittance import TransmittanceTable, sun_illumination
+from ._transmittance import TransmittanceTable, lookup_column_to_top_rows, sun_illumination
 
 
 class RayIntegrals(eqx.Module):
@@ -130,6 +132,49 @@ def trace_rays(atmosphere, table: TransmittanceTable, sun_direction, view_direct
     samples = ray_samples(atmosphere, altitude, mu, shells, descending_shells)
     mu_s = sun_zenith_cosines(atmosphere, samples, altitude, mu_s0, jnp.broadcast_to(nu, batch))
     return integrate_samples(atmosphere, table, samples, mu_s, species, shadow)
+
+
+def node_single_scattering(atmosphere, table: TransmittanceTable, altitude_m, mu, mu_s0, nu, shells: Shells, species,
+                           shadow: bool, ground_albedo=None):
+    """The single scattering of rays from one altitude ``altitude_m`` with zenith cosines ``mu
+    [R]``, each seen under the suns of zenith cosines ``mu_s0 [R, M]`` at the start and cosines
+    ``nu [R, M]`` to the ray (a direction table's nodes: R zenith cosines, M suns): per
+    scatterer, ``integral rho T_sun V T_view dt`` along the whole ray, ``[L, n, R, M]`` [m], and
+    with ``ground_albedo`` also the direct sun reflected by a Lambertian ground at the end of the
+    rays that hit it (:func:`ground_reflection` of :func:`direct_ground_irradiance`), ``[L, R,
+    M]``; else None.
+
+    The values of :func:`trace_rays`' ``sun_segments`` summed along each ray (the same formulas),
+    with the arrays laid out ``[L, n, samples, R, M]``: XLA's CPU loops vectorise along the last
+    axis, and here it runs over the M suns (128 for the seed's table) where :func:`trace_rays`'
+    layout has the 3 wavelengths x 2 scatterers (the seed's table 2 times faster forward, measured in
+    docs/speed.md). What depends on the ray alone (samples, densities, columns, the
+    attenuation from the start) is computed once per ray."""
+    ext = extinction_per_species(atmosphere, species)  # [species, L]
+    altitude = jnp.broadcast_to(jnp.asarray(altitude_m, dtype=mu.dtype), mu.shape)
+    samples = ray_samples(atmosphere, altitude, mu, shells)  # [R, S]
+    log_rho, _, column_view = view_ray_columns(atmosphere, samples, species)  # [R, S, n], [R, S, species]
+    tau_view = column_view @ ext  # [R, S, L]
+    distance = samples.distance_m.T[:, :, None]  # [S, R, 1]
+    sample_altitude = samples.altitude_m.T[:, :, None]
+    # The sun's zenith cosine at each sample, as sun_zenith_cosines: (r0 mu_s0 + t nu) / r.
+    r0 = atmosphere.bottom_radius_m + altitude[None, :, None]
+    mu_s = jnp.clip((r0 * mu_s0[None] + distance * nu[None]) / (atmosphere.bottom_radius_m + sample_altitude), -1.0, 1.0)
+    column_sun = lookup_column_to_top_rows(table, atmosphere, samples.altitude_m.T, mu_s)  # [species, S, R, M]
+    tau_sun = jnp.einsum("cL,csrm->Lsrm", ext, column_sun)  # [L, S, R, M]
+    visible = sun_visible_fraction(atmosphere, sample_altitude, mu_s) if shadow else jnp.ones_like(mu_s)  # [S, R, M]
+    g_view = jnp.transpose(log_rho, (2, 1, 0))[None] - jnp.transpose(tau_view, (2, 1, 0))[:, None]  # [L, n, S, R]
+    g_sun = g_view[..., None] - tau_sun[:, None]  # [L, n, S, R, M]
+    dt = jnp.diff(distance, axis=0)  # [S-1, R, 1]
+    mean_visible = 0.5 * (visible[:-1] + visible[1:])
+    scattered = jnp.sum(loglinear_segment_integral(g_sun[:, :, :-1], g_sun[:, :, 1:], dt) * mean_visible, axis=2)
+    if ground_albedo is None:
+        return scattered, None
+    hits = samples.hits_ground[:, None]  # [R, 1]
+    direct = jnp.where(hits, jnp.exp(-tau_sun[:, -1]) * visible[-1] * jnp.maximum(mu_s[-1], 0.0), 0.0)  # [L, R, M]
+    albedo = jnp.broadcast_to(ground_albedo, tau_view.shape[-1:])[:, None, None]  # one or one per wavelength
+    reflected = albedo / jnp.pi * direct * jnp.exp(-tau_view[:, -1, :]).T[:, :, None]
+    return scattered, jnp.where(hits, reflected, 0.0)
 
 
 def direct_ground_irradiance(rays: RayIntegrals):

@@ -43,7 +43,7 @@ from ._direction_table import (
     table_sun_cosines,
 )
 from ._inscatter import inscattering_source
-from ._integrator import direct_ground_irradiance, ground_reflection, source_segments, trace_rays
+from ._integrator import ground_reflection, node_single_scattering, source_segments, trace_rays
 from ._phase import species_phases
 from ._quadrature import cosine_hemisphere_rule
 from ._rays import Shells, ray_zenith_cosines
@@ -102,14 +102,18 @@ def single_scattering_table(atmosphere, table: TransmittanceTable, shape, shells
     scatterers = tuple(s for s in species if s != "ozone")
     beta = scattering_per_species(atmosphere, scatterers).T  # [L, n]
 
+    _, n_mu, n_mus, n_nu = shape
+
     def per_altitude(h):
-        view, sun = node_directions(atmosphere, h, shape, sun_axis)
-        rays = trace_rays(atmosphere, table, sun, view, h, shells, species, shadow)  # [n_mu, n_mus, n_nu]
-        scattered = jnp.sum(rays.sun_segments, axis=-3) * beta  # [n_mu, n_mus, n_nu, L, n]
-        if not ground:
-            return scattered
-        reflected = ground_reflection(rays, direct_ground_irradiance(rays), atmosphere.ground_albedo)
-        return jnp.concatenate([scattered, reflected[..., None]], axis=-1)
+        view, sun = node_directions(atmosphere, h, shape, sun_axis)  # [n_mu, 1, 1, 3], [n_mu, n_mus, n_nu, 3]
+        nu = jnp.clip(jnp.sum(view * sun, axis=-1), -1.0, 1.0).reshape(n_mu, n_mus * n_nu)
+        scattered, reflected = node_single_scattering(atmosphere, table, h, view[:, 0, 0, 2], sun[..., 2].reshape(n_mu, -1), nu,
+                                                      shells, species, shadow, atmosphere.ground_albedo if ground else None)
+        parts = [scattered * beta[:, :, None, None]]  # [L, n, n_mu, M]
+        if ground:
+            parts.append(reflected[:, None])
+        values = jnp.concatenate(parts, axis=1)  # [L, C, n_mu, M]
+        return jnp.transpose(values, (2, 3, 0, 1)).reshape(n_mu, n_mus, n_nu, *values.shape[:2])
 
     phaseless = jax.lax.map(per_altitude, table_altitudes(atmosphere, shape[0]))
     return SingleScatteringTable(phaseless=direction_table(phaseless, sun_axis), scatterers=scatterers, ground=ground)

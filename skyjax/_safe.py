@@ -60,6 +60,24 @@ def loglinear_segment_integral(log_f0, log_f1, length):
     return length * jnp.exp(upper) * exprel_nonpositive(-gap)
 
 
+def arcsin_unit(x):
+    """``asin(x)`` for ``x`` in [-1, 1]: in float32 (and narrower) Cephes' ``asinf`` (a
+    polynomial in ``x^2``, and past ``|x| = 1/2`` in ``(1 - |x|) / 2`` by ``asin(x) = pi/2 - 2 asin(
+    sqrt((1 - x) / 2))``): within 1.7e-7 of the exact value over the interval, as XLA's own (1.8e-7),
+    and 25 times faster on the CPU, whose XLA computes ``asin`` one element at a time (it is most
+    of the time of the sun's visible fraction at every sample of a table's rays); in float64
+    ``jnp.arcsin``. No derivative: for use inside a custom JVP (:func:`disk_fraction_above`)."""
+    if jnp.finfo(jnp.result_type(x)).bits > 32:
+        return jnp.arcsin(x)
+    a = jnp.abs(x)
+    big = a > 0.5
+    z = jnp.where(big, 0.5 * (1.0 - a), a * a)
+    s = jnp.where(big, jnp.sqrt(z), a)
+    p = ((((4.2163199048e-2 * z + 2.4181311049e-2) * z + 4.5470025998e-2) * z + 7.4953002686e-2) * z
+         + 1.6666752422e-1) * z * s + s
+    return jnp.copysign(jnp.where(big, 0.5 * jnp.pi - 2.0 * p, p), x)
+
+
 @jax.custom_jvp
 def disk_fraction_above(x):
     """Fraction of a disk's area above a straight line, ``x`` = (centre height) / (disk radius).
@@ -70,7 +88,7 @@ def disk_fraction_above(x):
     """
     xc = jnp.clip(x, -1.0, 1.0)
     root = safe_sqrt((1.0 - xc) * (1.0 + xc))
-    fraction = jnp.clip(0.5 + (xc * root + jnp.arcsin(xc)) / jnp.pi, 0.0, 1.0)
+    fraction = jnp.clip(0.5 + (xc * root + arcsin_unit(xc)) / jnp.pi, 0.0, 1.0)
     # Exactly 0 and 1 beyond the tangent points (the formula leaves rounding residues there).
     return jnp.where(x <= -1.0, 0.0, jnp.where(x >= 1.0, 1.0, fraction))
 

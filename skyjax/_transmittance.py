@@ -99,22 +99,28 @@ def _column_epsilon(atmosphere, species=SPECIES):
     return 1e-6 * jnp.concatenate(scales)
 
 
+def _table_cell(table: TransmittanceTable, atmosphere, altitude_m, mu):
+    """The table cell of points ``[...]``: its lower corner's indices (altitude row, x_mu column)
+    and the fractions ``fu``, ``fv`` past it."""
+    x_r, x_mu = uv_from_altitude_mu(atmosphere, altitude_m, mu)
+    n_r, n_mu = table.log_column.shape[1:]
+    u = jnp.clip(x_r * (n_r - 1), 0.0, n_r - 1)
+    v = jnp.clip(x_mu * (n_mu - 1), 0.0, n_mu - 1)
+    i0 = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, n_r - 2)
+    j0 = jnp.clip(jnp.floor(v).astype(jnp.int32), 0, n_mu - 2)
+    return i0, j0, u - i0, v - j0
+
+
 def lookup_column_to_top(table: TransmittanceTable, atmosphere, altitude_m, mu):
     """Column densities ``[..., species]`` [m] to the top, bilinearly interpolated from the table.
 
     Directions below the horizon get the horizon's value (callers multiply by the visible fraction
     of the sun, which is 0 there).
     """
-    x_r, x_mu = uv_from_altitude_mu(atmosphere, altitude_m, mu)
-    n_r, n_mu = table.log_column.shape[1:]
+    i0, j0, fu, fv = _table_cell(table, atmosphere, altitude_m, mu)
+    fu, fv = fu[..., None], fv[..., None]
     # Interpolate log N along altitude (exponential there) and N itself along x_mu (about
     # linear in the distance to the top there).
-    u = jnp.clip(x_r * (n_r - 1), 0.0, n_r - 1)
-    v = jnp.clip(x_mu * (n_mu - 1), 0.0, n_mu - 1)
-    i0 = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, n_r - 2)
-    j0 = jnp.clip(jnp.floor(v).astype(jnp.int32), 0, n_mu - 2)
-    fu = (u - i0)[..., None]
-    fv = (v - j0)[..., None]
     table_last = jnp.moveaxis(table.log_column, 0, -1)  # [n_r, n_mu, species]
 
     def along_r(j):
@@ -122,6 +128,29 @@ def lookup_column_to_top(table: TransmittanceTable, atmosphere, altitude_m, mu):
 
     column = (1.0 - fv) * along_r(j0) + fv * along_r(j0 + 1)
     return jnp.maximum(column - table.epsilon_m, 0.0)
+
+
+def lookup_column_to_top_rows(table: TransmittanceTable, atmosphere, altitude_m, mu):
+    """:func:`lookup_column_to_top` for ``M`` directions at each of a batch of points: altitudes
+    ``altitude_m [...]``, zenith cosines ``mu [..., M]`` -> columns ``[species, ..., M]`` [m].
+
+    The same interpolation, in an order that shares what depends on the altitude alone: each
+    point's two table rows are interpolated in ``log N`` across altitude once, for every column of
+    the table (``exp`` at ``n_mu`` columns of a point instead of at four corners of each of its
+    ``M`` directions), then each direction reads its two columns (the seed's single-scattering
+    table: 128 suns at each sample of a node's ray). The species lead, the directions come last:
+    XLA's CPU loops vectorise along the last axis."""
+    i0, j0, fu, fv = _table_cell(table, atmosphere, altitude_m[..., None], mu)  # i0, fu [..., 1]: the altitude's
+    row = i0[..., 0]
+    species = table.log_column.shape[0]
+    # [species, ..., n_mu]: log N interpolated across altitude at every column of the point's rows
+    rows = jnp.exp((1.0 - fu) * table.log_column[:, row] + fu * table.log_column[:, row + 1])
+
+    def at(j):
+        return jnp.take_along_axis(rows, jnp.broadcast_to(j, (species,) + j.shape), axis=-1)
+
+    column = (1.0 - fv) * at(j0) + fv * at(j0 + 1)
+    return jnp.maximum(column - table.epsilon_m.reshape((species,) + (1,) * (column.ndim - 1)), 0.0)
 
 
 def sun_illumination(atmosphere, table: TransmittanceTable, altitude_m, mu_s, shadow: bool = True):

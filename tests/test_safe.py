@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from skyjax._safe import disk_fraction_above, exprel_nonpositive, loglinear_segment_integral, safe_divide, safe_sqrt
+from skyjax._safe import arcsin_unit, disk_fraction_above, exprel_nonpositive, loglinear_segment_integral, safe_divide, safe_sqrt
 
 
 def test_safe_sqrt_at_zero_and_below(x64):
@@ -57,3 +57,20 @@ def test_disk_fraction_at_tangent_points(x64):
         area = np.trapezoid(np.where(y > -x, chord, 0), y) / np.pi
         assert float(disk_fraction_above(x)) == pytest.approx(area, abs=1e-5)
     assert float(jax.grad(disk_fraction_above)(0.3)) == pytest.approx(2 / np.pi * np.sqrt(1 - 0.09))
+
+
+def test_float32_arcsin_is_as_accurate_as_xla():
+    """In float32 :func:`arcsin_unit` is Cephes' polynomial: over [-1, 1] (2 million points and the
+    branch point 1/2, the ends) within 2e-7 of the float64 arcsin, XLA's own float32 arcsin being
+    within 1.8e-7 (float32's spacing near pi/2 is 1.2e-7); odd, and pi/2 at 1. The disk fraction
+    built on it, within 3e-7 of the float64 formula."""
+    x = np.concatenate([np.linspace(-1.0, 1.0, 2_000_001), [0.5, -0.5, np.nextafter(0.5, 1.0), 1.0, -1.0, 0.0]])
+    x32 = jnp.asarray(x, jnp.float32)
+    exact = np.arcsin(np.asarray(x32, np.float64))
+    got = np.asarray(jax.jit(arcsin_unit)(x32), np.float64)
+    assert np.max(np.abs(got - exact)) < 2e-7
+    np.testing.assert_array_equal(np.asarray(arcsin_unit(-x32)), -np.asarray(arcsin_unit(x32)))
+    assert float(arcsin_unit(jnp.float32(1.0))) == np.float32(np.pi / 2)
+    xd = np.asarray(x32, np.float64)
+    formula = np.clip(0.5 + (xd * np.sqrt(np.clip(1 - xd * xd, 0, None)) + np.arcsin(xd)) / np.pi, 0.0, 1.0)
+    assert np.max(np.abs(np.asarray(jax.jit(disk_fraction_above)(x32), np.float64) - formula)) < 3e-7
