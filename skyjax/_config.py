@@ -315,14 +315,14 @@ class SkyConfig:
           rows with a twilight share of 0.45, 40 shells): (a) DISORT 0.063 / 0.54 / 0.77 %, Monte
           Carlo (views from 1° up) 0.51 / 1.06 % and 0.65 / 1.19 % (at the horizon itself median
           1.5 %, max 2.4 %); in twilight (sun -3°, ``tests/data/ordinates_reference.npz``) median
-          0.46 / 0.42 %, p95 4.7 / 3.6 %; 6.1-6.8 times DISORT-8's time (0.11-0.22 s per sky), 5-36 s
+          0.46 / 0.42 %, p95 4.7 / 3.6 %; 6.1-6.8 times DISORT-8's time (0.09-0.22 s per sky), 4-36 s
           to compile (quiet to loaded machine).
         - ``"fast"``: ``DiscreteOrdinates(streams=10, layers=16, sun_rows=24, modes=3,
           view_grid=(16, 13), single_on_grid=True, ray_batch=512)`` (the default twilight share),
           20 shells, a 32 x 64 transmittance table (the grid's 416 rays in one chunk):
           (a) DISORT 0.13 / 0.58 / 0.91 % (DISORT-8 itself: 0.32 / 1.1 / 1.5 %), Monte Carlo
           0.35 / 0.89 % and 0.73 / 1.26 % (at the horizon itself median 2.4 / 2.5 %, max 3.2 %);
-          in twilight (sun -3°) median 0.83 / 0.81 %, p95 3.8 / 3.6 % (max 14 / 13 %); 0.55 / 0.59
+          in twilight (sun -3°) median 0.83 / 0.81 %, p95 3.8 / 3.6 % (max 14 / 13 %); 0.54 / 0.55
           times DISORT-8's time (min / median, ``bench_vs_disort.py``; 0.94 / 0.93 in the
           candidates' run, in chunks of 16 grid rays), 3-5 s to compile. No ray is traced per view:
           the single scattering's geometry comes from the view grid (the exact single scattering
@@ -340,14 +340,16 @@ class SkyConfig:
           0.5-0.6 times DISORT-8's time at 0.21 / 0.65 / 1.3 %, 6 % off in twilight (against
           ``SkyConfig()`` with ozone: 9 / 47 % at 550 nm, sun -3 / -5°).
         - ``"single"``: ``SingleScattering()`` (``SkyConfig()``'s method in earlier versions):
-          order 1 over a black ground, 40 shells: (b) 5.5-9.5 ms; 29 / 21 / 36 % too dark; (a) at 10
-          shells, DISORT 15 / 35 / 40 %, Monte Carlo 19 / 41 % and 26 / 49 %.
+          order 1 over a black ground, 40 shells: (b) 5.5-9.5 ms (7.7 ms in the latest run);
+          29 / 21 / 36 % too dark; (a) at 10 shells, DISORT 15 / 35 / 40 %, Monte Carlo 19 / 41 % and 26 / 49 %.
         - ``"seed"``: the seed paper's method, ``ExactOrders(orders=2, n_omega=15)`` (orders 1 and 2,
-          Rayleigh and Mie in both), 40 shells, its 32 x 60 map: (b) 0.24-0.37 s (for the 16 x 32 map of
-          (b)); 6.1 / 4.9 / 11 % (orders >= 3 missing); the paper's whole workload (its 32 x 60
-          map), 0.36-0.67 s steady
-          (``experiments/results/bench_orders.json``).
-        - ``"draft"``: single scattering, 10 uniform shells: (b) 2.9-4.4 ms; 26 / 22 / 29 % (all multiple
+          Rayleigh and Mie in both), 40 shells, its 32 x 60 map: (b) 0.11 s (for the 16 x 32 map
+          of (b); 0.24-0.37 s before the single-scattering table's node layout); 6.1 / 4.9 / 11 %
+          (orders >= 3 missing); the paper's whole workload (its 32 x 60 map), 177-182 ms steady
+          in one run (sun 10° / 60°, ``experiments/results/bench_orders.json``; 0.36-0.67 s
+          before the node layout).
+        - ``"draft"``: single scattering, 10 uniform shells: (b) 2.9-4.4 ms (3.2 ms in the latest
+          run); 26 / 22 / 29 % (all multiple
           scattering missing: a quick look only).
         - ``"high"``: ``ExactOrders(orders=5, n_omega=15, phase_normalization=True,
           sun_axis="horizon")``: about 4 s; against the spherical Monte Carlo (views from 1° up,
@@ -365,7 +367,7 @@ class SkyConfig:
 
         The isotropic table of the former ``"fast"`` is
         ``SkyConfig(scattering=IsotropicMultiple(), shell_count=10)``: (a) DISORT 1.6 / 3.7 / 4.3 %,
-        Monte Carlo 2.9 / 5.5 % and 5.4 / 13 %, 7-13 times DISORT-8's time; (b) 32 ms;
+        Monte Carlo 2.9 / 5.5 % and 5.4 / 13 %, 7-13 times DISORT-8's time; (b) 23 ms (32 ms in the run before);
         0.8 / 3.5 / 4.7 %.
         """
         if name not in PRESETS:
