@@ -27,6 +27,12 @@ it reads, and writes it to ``skyjax/data/planner_model.json``:
     python experiments/planner_model.py --part errors    # about 2.5 h on 2 CPU cores
     python experiments/planner_model.py --part timing    # about 20 min, quiet machine
     python experiments/planner_model.py --part build     # writes skyjax/data/planner_model.json
+    python experiments/planner_model.py --part retime    # the model's times from a new timing part, its errors kept
+
+``--part retime`` is for a change that moves the candidates' times and leaves their values (and the
+reference's) the same, as a new layout of the same arithmetic does: it replaces the timing of every
+candidate in ``skyjax/data/planner_model.json`` with the cache's ``timing.json`` (run ``--part
+timing`` first) and keeps the measured errors, without the 2.5 h of the errors part.
 
 Each part checkpoints what it has measured (``--cache``, default ``~/.cache/skyjax/planner``)
 and resumes after an interruption.
@@ -351,13 +357,35 @@ def part_build(cache):
         print(f"  {r['scene']:28s} {r['candidate']:34s} {r['metric']:6s} predicted {r['predicted']:.3g} measured {r['measured']:.3g}")
 
 
+def part_retime(cache):
+    timing = json.load(open(os.path.join(cache, "timing.json")))
+    model = json.load(open(MODEL_PATH))
+    names = [name for name, _, _ in CANDIDATES]
+    if [c["name"] for c in model["candidates"]] != names:
+        raise SystemExit("--part retime: the model's candidates are not this script's; run --part errors and --part build")
+    missing = [f"{name} | {n}" for name in names for n in TIMING_WAVELENGTH_COUNTS if f"{name} | {n}" not in timing]
+    if missing or "reference | 3" not in timing:
+        raise SystemExit(f"--part retime: {os.path.join(cache, 'timing.json')} lacks {missing[:3] or ['reference | 3']}; run --part timing")
+    for candidate in model["candidates"]:
+        times = [timing[f"{candidate['name']} | {n}"] for n in TIMING_WAVELENGTH_COUNTS]
+        old = candidate["timing"]["steady_s"]
+        candidate["timing"] = {"wavelength_counts": list(TIMING_WAVELENGTH_COUNTS),
+                               "steady_s": [sig(t["steady_median_s"]) for t in times],
+                               "compile_s": [sig(t["compile_s"]) for t in times]}
+        print(f"{candidate['name']:60s} steady {old} -> {candidate['timing']['steady_s']} s")
+    model["reference_timing_3_wavelengths"] = {k: sig(v) for k, v in timing["reference | 3"].items()}
+    model["timing_environment"] = environment()
+    write_json(MODEL_PATH, model)
+    print(f"wrote {MODEL_PATH} (times replaced, errors kept)")
+
+
 def main():
     parser = argparse.ArgumentParser()
-    parser.add_argument("--part", choices=("errors", "timing", "build"), required=True)
+    parser.add_argument("--part", choices=("errors", "timing", "build", "retime"), required=True)
     parser.add_argument("--cache", default=os.path.expanduser("~/.cache/skyjax/planner"))
     args = parser.parse_args()
     os.makedirs(args.cache, exist_ok=True)
-    {"errors": part_errors, "timing": part_timing, "build": part_build}[args.part](args.cache)
+    {"errors": part_errors, "timing": part_timing, "build": part_build, "retime": part_retime}[args.part](args.cache)
 
 
 if __name__ == "__main__":
