@@ -6,7 +6,9 @@ wavelengths, viewer at 10 m, sun at 10 and 60 degrees elevation (the paper took 
 Pentium 4 for orders 1 + 2). For each case: trace + lower time, XLA compile time, steady-state
 median of repeated calls (each to ``block_until_ready``), XLA's temporary-buffer size (the peak
 working memory of the compiled program) and the process's peak resident memory after the case. A
-breakdown of orders 1 + 2 into its stages says what limits it.
+breakdown of orders 1 + 2 into its stages says what limits it. Last, the ``seed`` preset's sky map
+as users call it (``skyjax.sky_map`` with a known atmosphere: its own program, min and median of 21
+calls).
 
     python experiments/bench_orders.py      # writes experiments/results/bench_orders.json
 """
@@ -15,7 +17,9 @@ from __future__ import annotations
 
 import os
 import resource
+import statistics
 import sys
+import time
 
 import jax
 
@@ -29,6 +33,7 @@ from skyjax._transmittance import transmittance_table  # noqa: E402
 
 RESULTS = os.path.join(os.path.dirname(__file__), "results", "bench_orders.json")
 VIEWER_ALTITUDE_M = 10.0
+AS_CALLED_REPEATS = 21
 # (case, scattering method)
 CASES = [("order 1", skyjax.SingleScattering())] + [(f"orders 1-{n}", skyjax.ExactOrders(orders=n)) for n in range(2, 6)] + [
     (f"orders 1-{n}, horizon sun axis", skyjax.ExactOrders(orders=n, sun_axis="horizon")) for n in (2, 5)] + [
@@ -86,12 +91,32 @@ def main(repeats: int = 5) -> dict:
     sst = stages[1]
     stages.append({"stage": "second-order gathering on the view rays (orders 1-2 minus order 1 minus its table)",
                    "steady_median_s": both["steady_median_s"] - single["steady_median_s"] - sst["steady_median_s"]})
+    # The seed's workload as users call it: skyjax.sky_map with a known atmosphere and altitude (its
+    # own jit, which leaves out a 10 m viewer's unused descending slots: the same radiance); the
+    # first call at sun 10 deg compiles, the one at 60 deg reuses the program.
+    as_called = []
+    seed = skyjax.SkyConfig.preset("seed")
+    for elevation in (10.0, 60.0):
+        sun = skyjax.sun_direction(180.0, elevation)
+        t0 = time.perf_counter()
+        jax.block_until_ready(skyjax.sky_map(atmosphere, sun, seed, altitude_m=VIEWER_ALTITUDE_M).radiance)
+        first = time.perf_counter() - t0
+        samples = []
+        for _ in range(AS_CALLED_REPEATS):
+            t0 = time.perf_counter()
+            jax.block_until_ready(skyjax.sky_map(atmosphere, sun, seed, altitude_m=VIEWER_ALTITUDE_M).radiance)
+            samples.append(time.perf_counter() - t0)
+        as_called.append({"sun_elevation_deg": elevation, "first_call_s": first, "steady_min_s": min(samples),
+                          "steady_median_s": statistics.median(samples), "repeats": AS_CALLED_REPEATS})
+        print(f"seed preset as users call it, sun {elevation:4.0f}: first call {first:.2f} s, steady min / median "
+              f"{1e3 * min(samples):.1f} / {1e3 * statistics.median(samples):.1f} ms", flush=True)
     payload = {
         "workload": {"map_shape": [32, 60], "shell_count": 40, "n_omega": 15, "wavelengths_nm": [680.0, 550.0, 440.0],
                      "viewer_altitude_m": VIEWER_ALTITUDE_M, "second_order_table_shape": list(method.table_shape)},
         "environment": environment(),
         "results": rows,
         "stages": stages,
+        "seed_as_called": as_called,
     }
     write_json(RESULTS, payload)
     return payload

@@ -94,6 +94,12 @@ def orders_table():
     out += ["", "| stage (orders 1-2 unless named) | steady [ms] |", "|---|---|"]
     for st in b["stages"]:
         out.append(f"| {st['stage']} | {1e3 * st['steady_median_s']:.0f} |")
+    if "seed_as_called" in b:
+        out += ["", "| `skyjax.sky_map(atmosphere, sun, SkyConfig.preset(\"seed\"), altitude_m=10.0)`, as users call it | "
+                "first call [s] | steady min / median [ms] |", "|---|---|---|"]
+        for r in b["seed_as_called"]:
+            out.append(f"| sun {r['sun_elevation_deg']:.0f}° | {r['first_call_s']:.2f} | {1e3 * r['steady_min_s']:.0f} / "
+                       f"{1e3 * r['steady_median_s']:.0f} |")
     out.append(f"\nPeak resident memory of the benchmark process: {max(r['peak_rss_mb'] for r in b['results']):.0f} MiB.")
     return "\n".join(out) + "\n"
 
