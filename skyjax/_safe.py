@@ -60,17 +60,34 @@ def loglinear_segment_integral(log_f0, log_f1, length):
     return length * jnp.exp(upper) * exprel_nonpositive(-gap)
 
 
+# asin's rational approximation in float64, ``asin(x) = x + x t R(t)`` with ``t = x^2``, from fdlibm's
+# e_asin.c: "Copyright (C) 1993 by Sun Microsystems, Inc. All rights reserved. Developed at SunSoft,
+# a Sun Microsystems, Inc. business. Permission to use, copy, modify, and distribute this software
+# is freely granted, provided that this notice is preserved."
+_ASIN_P = (1.66666666666666657415e-01, -3.25565818622400915405e-01, 2.01212532134862925881e-01,
+           -4.00555345006794114027e-02, 7.91534994289814532176e-04, 3.47933107596021167570e-05)
+_ASIN_Q = (-2.40339491173441421878e+00, 2.02094576023350569471e+00, -6.88283971605453293030e-01,
+           7.70381505559019352791e-02)
+_PIO2_HI, _PIO2_LO = 1.57079632679489655800e+00, 6.12323399573676603587e-17
+
+
 def arcsin_unit(x):
-    """``asin(x)`` for ``x`` in [-1, 1]: in float32 (and narrower) Cephes' ``asinf`` (a
-    polynomial in ``x^2``, and past ``|x| = 1/2`` in ``(1 - |x|) / 2`` by ``asin(x) = pi/2 - 2 asin(
-    sqrt((1 - x) / 2))``): within 1.7e-7 of the exact value over the interval, as XLA's own (1.8e-7),
-    and 25 times faster on the CPU, whose XLA computes ``asin`` one element at a time (it is most
-    of the time of the sun's visible fraction at every sample of a table's rays); in float64
-    ``jnp.arcsin``. No derivative: for use inside a custom JVP (:func:`disk_fraction_above`)."""
-    if jnp.finfo(jnp.result_type(x)).bits > 32:
-        return jnp.arcsin(x)
+    """``asin(x)`` for ``x`` in [-1, 1], as polynomials XLA's CPU loops vectorise (its own ``asin``
+    is a call per element: 25 ms for 2.9 million float32 points against 1 ms here, 48 against 10 ms
+    in float64; it is most of the time of the sun's visible fraction at every sample of a table's
+    rays). Both use ``asin(x) = pi/2 - 2 asin(sqrt((1 - |x|) / 2))`` past ``|x| = 1/2``. In
+    float32 (and narrower) Cephes' ``asinf`` polynomial: within 1.7e-7 of the exact value over the
+    interval, as XLA's own (1.8e-7). In float64 fdlibm's rational function (``_ASIN_P``,
+    ``_ASIN_Q``): within 2 units in the last place of NumPy's. No derivative: for use inside a
+    custom JVP (:func:`disk_fraction_above`)."""
     a = jnp.abs(x)
     big = a > 0.5
+    if jnp.finfo(jnp.result_type(x)).bits > 32:
+        t = jnp.where(big, 0.5 * (1.0 - a), a * a)
+        p = t * (_ASIN_P[0] + t * (_ASIN_P[1] + t * (_ASIN_P[2] + t * (_ASIN_P[3] + t * (_ASIN_P[4] + t * _ASIN_P[5])))))
+        w = p / (1.0 + t * (_ASIN_Q[0] + t * (_ASIN_Q[1] + t * (_ASIN_Q[2] + t * _ASIN_Q[3]))))
+        s = jnp.sqrt(t)
+        return jnp.copysign(jnp.where(big, _PIO2_HI - (2.0 * (s + s * w) - _PIO2_LO), a + a * w), x)
     z = jnp.where(big, 0.5 * (1.0 - a), a * a)
     s = jnp.where(big, jnp.sqrt(z), a)
     p = ((((4.2163199048e-2 * z + 2.4181311049e-2) * z + 4.5470025998e-2) * z + 7.4953002686e-2) * z

@@ -74,3 +74,20 @@ def test_float32_arcsin_is_as_accurate_as_xla():
     xd = np.asarray(x32, np.float64)
     formula = np.clip(0.5 + (xd * np.sqrt(np.clip(1 - xd * xd, 0, None)) + np.arcsin(xd)) / np.pi, 0.0, 1.0)
     assert np.max(np.abs(np.asarray(jax.jit(disk_fraction_above)(x32), np.float64) - formula)) < 3e-7
+
+
+def test_float64_arcsin_is_within_two_ulp(x64):
+    """In float64 :func:`arcsin_unit` is fdlibm's rational function: over [-1, 1] (2 million points,
+    the branch point 1/2, the ends, a tiny value) within 2 units in the last place of NumPy's
+    arcsin; odd. The disk fraction built on it, within 4e-16 of the formula with NumPy's arcsin
+    (written with ``(1 - x)(1 + x)`` under the root, as the code has it: near ``x = -1`` the sum
+    cancels to 1e-10, so the difference is of the rounding of the terms, 2e-16)."""
+    x = np.concatenate([np.linspace(-1.0, 1.0, 2_000_001), [0.5, np.nextafter(0.5, 0.0), np.nextafter(0.5, 1.0), 1.0, -1.0,
+                                                            1e-300, 0.0]])
+    asin = jax.jit(arcsin_unit)
+    got = np.asarray(asin(jnp.asarray(x)))
+    exact = np.arcsin(x)
+    assert np.all(np.abs(got - exact) <= 2 * np.spacing(np.abs(exact)))
+    np.testing.assert_array_equal(np.asarray(asin(-jnp.asarray(x))), -got)
+    formula = np.clip(0.5 + (x * np.sqrt(np.clip((1 - x) * (1 + x), 0, None)) + np.arcsin(x)) / np.pi, 0.0, 1.0)
+    assert np.max(np.abs(np.asarray(jax.jit(disk_fraction_above)(jnp.asarray(x))) - formula)) < 4e-16
