@@ -139,7 +139,8 @@ def lookup_column_to_top_rows(table: TransmittanceTable, atmosphere, altitude_m,
     the table (``exp`` at ``n_mu`` columns of a point instead of at four corners of each of its
     ``M`` directions), then each direction reads its two columns (the seed's single-scattering
     table: 128 suns at each sample of a node's ray). The species lead, the directions come last:
-    XLA's CPU loops vectorise along the last axis."""
+    XLA's CPU loops vectorise along the last axis. (XLA fuses the rows' ``exp`` into the gathers
+    that read them: 5 % faster than four corners per direction in the same layout, docs/speed.md.)"""
     i0, j0, fu, fv = _table_cell(table, atmosphere, altitude_m[..., None], mu)  # i0, fu [..., 1]: the altitude's
     row = i0[..., 0]
     species = table.log_column.shape[0]
