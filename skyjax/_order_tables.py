@@ -234,7 +234,7 @@ def order_tables(atmosphere, table: TransmittanceTable, *, orders: int, shape, s
     e_prev = irradiance(table_lookup(i_prev))
 
     def step(carry, _):
-        i_prev, e_prev, q_sum, e_sum, q_last, e_before = carry
+        i_prev, e_prev, q_sum, e_sum, _, _ = carry  # the last two: the orders before, for the tail
         q, i_next, e_next = next_order(i_prev, e_prev)
         return (i_next, e_next, q_sum + q, add(e_sum, e_next), q, e_prev), None
 

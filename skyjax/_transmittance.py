@@ -141,8 +141,8 @@ def lookup_column_to_top_rows(table: TransmittanceTable, atmosphere, altitude_m,
     table: 128 suns at each sample of a node's ray). The species lead, the directions come last:
     XLA's CPU loops vectorise along the last axis. (XLA fuses the rows' ``exp`` into the gathers
     that read them: 5 % faster than four corners per direction in the same layout, docs/speed.md.)"""
-    i0, j0, fu, fv = _table_cell(table, atmosphere, altitude_m[..., None], mu)  # i0, fu [..., 1]: the altitude's
-    row = i0[..., 0]
+    i0, j0, fu, fv = _table_cell(table, atmosphere, altitude_m[..., None], mu)
+    row = i0[..., 0]  # i0 and fu are [..., 1]: the point's altitude row and the fraction past it
     species = table.log_column.shape[0]
     # [species, ..., n_mu]: log N interpolated across altitude at every column of the point's rows
     rows = jnp.exp((1.0 - fu) * table.log_column[:, row] + fu * table.log_column[:, row + 1])
