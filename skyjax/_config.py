@@ -353,9 +353,9 @@ class SkyConfig:
           run); 26 / 22 / 29 % (all multiple
           scattering missing: a quick look only).
         - ``"high"``: ``ExactOrders(orders=5, n_omega=15, phase_normalization=True,
-          sun_axis="horizon")``: about 4 s; against the spherical Monte Carlo (views from 1° up,
-          black ground / albedo 0.3) median 0.43 / 0.54 %, 95th percentile 1.3 / 1.7 % (sun 10°),
-          0.53 / 0.73 % and 4.9 / 3.9 % (sun -3°, Rayleigh;
+          sun_axis="horizon")``: 4.5 s (32 x 60 map, ``resolution_study.json``); against the
+          spherical Monte Carlo (views from 1° up, black ground / albedo 0.3) median 0.43 / 0.54 %,
+          95th percentile 1.3 / 1.7 % (sun 10°), 0.53 / 0.73 % and 4.9 / 3.9 % (sun -3°, Rayleigh;
           ``experiments/results/reference_orders.json``). Without the normalization the same
           orders reach 95th percentiles of 280 % in aerosol-dominated skies (the energy gained at
           each gathered scattering compounds over the orders).
