@@ -287,21 +287,40 @@ def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: i
     s0 = (albedo / jnp.pi * direct_ground)[:, :, None, None] * is_zero_mode[None, None, :, None] * jnp.ones((n,), dtype)
     R0 = jnp.broadcast_to(R0[None], (sun_rows,) + R0.shape)  # [N_sun, L, M, n, n]
     eye_n = jnp.eye(n, dtype=dtype)
+    eye_2n = jnp.eye(2 * n, dtype=dtype)
+    # Sources on the right of the layer equations below: the beam's source at both ends of a layer
+    # for the rows of u_(k+1) and d_k, the ground's emission s_0 for u_0, nothing for d_K.
+    b_up, b_down = b[..., :n], b[..., n:]
+    rhs = jnp.concatenate([
+        jnp.concatenate([s0[None], alpha[..., :n] * b_up[:-1] + beta[..., :n] * b_up[1:]], axis=0),
+        jnp.concatenate([alpha[..., n:] * b_down[1:] + beta[..., n:] * b_down[:-1], jnp.zeros_like(b_down[:1])], axis=0),
+    ], axis=-1)  # [K+1, N_sun, L, M, 2n]
 
-    def up_step(carry, layer):
-        R, s = carry  # [N_sun, L, M, n, n], [N_sun, L, M, n]
-        Zk, Zk1, bk, bk1, al, be, tk = layer
-        # x_k = G d_k + g, G = [R; I], g = [s; 0].
-        G = jnp.concatenate([R, jnp.broadcast_to(eye_n, R.shape)], axis=-2)  # [.., 2n, n]
-        g = jnp.concatenate([s, jnp.zeros_like(s)], axis=-1)  # [.., 2n]
+    def transfer(x):
+        """The layer equations' left side ``J x`` for levels ``x [K+1, N_sun, L, M, 2n]`` (u then
+        d): ``u_0 - R_0 d_0``, ``u_(k+1) - t u_k - al Z^u_k x_k - be Z^u_(k+1) x_(k+1)``, ``d_k - t
+        d_(k+1) - al Z^d_(k+1) x_(k+1) - be Z^d_k x_k`` and ``d_K``: linear in ``x``."""
+        u, d = x[..., :n], x[..., n:]
+        Zx = jnp.einsum("kLmij,ksLmj->ksLmi", Z, x)
+        ground = u[0] - jnp.einsum("sLmij,sLmj->sLmi", R0, d[0])
+        up = u[1:] - tt * u[:-1] - alpha[..., :n] * Zx[:-1, ..., :n] - beta[..., :n] * Zx[1:, ..., :n]
+        down = d[:-1] - tt * d[1:] - alpha[..., n:] * Zx[1:, ..., n:] - beta[..., n:] * Zx[:-1, ..., n:]
+        return jnp.concatenate([jnp.concatenate([ground[None], up], axis=0), jnp.concatenate([down, d[-1:]], axis=0)], axis=-1)
+
+    def coefficient_step(R, layer):
+        """One layer of the sweep up: from the reflection ``R_k`` of all below level ``k``, the
+        layer's system ``A`` and its inverse, ``R_(k+1)`` and ``P_k`` of ``d_k = P_k d_(k+1) +
+        q_k``. These depend on the optics alone, not on the sources."""
+        Zk, Zk1, al, be, tk = layer
         Zk = Zk[None]
         Zk1 = Zk1[None]
         al_u, al_d = al[..., :n], al[..., n:]
         be_u, be_d = be[..., :n], be[..., n:]
+        # x_k = G d_k + g, G = [R; I], g = [s; 0]; unknowns u_(k+1) and d_k, given d_(k+1):
+        # Up rows: (I - be Z^uu_(k+1)) u_(k+1) - (t R + al Z^u_k G) d_k = be Z^ud_(k+1) d_(k+1) + c_up
+        # Down rows: -al Z^du_(k+1) u_(k+1) + (I - be Z^d_k G) d_k = (t + al Z^dd_(k+1)) d_(k+1) + c_down
+        G = jnp.concatenate([R, jnp.broadcast_to(eye_n, R.shape)], axis=-2)  # [.., 2n, n]
         ZG = Zk @ G  # [.., 2n, n]
-        Zg = jnp.einsum("...ij,...j->...i", Zk, g)
-        # Up rows: (I - be Z^uu_{k+1}) u_{k+1} - (t R + al Z^u_k G) d_k = be Z^ud_{k+1} d_{k+1} + t s + al (Z^u_k g + b^u_k) + be b^u_{k+1}
-        # Down rows: -al Z^du_{k+1} u_{k+1} + (I - be Z^d_k G) d_k = (t + al Z^dd_{k+1}) d_{k+1} + al b^d_{k+1} + be (Z^d_k g + b^d_k)
         top_left = eye_n - be_u[..., :, None] * Zk1[..., :n, :n]
         top_right = -(tk[..., :, None] * R + al_u[..., :, None] * ZG[..., :n, :])
         bottom_left = -al_d[..., :, None] * Zk1[..., n:, :n]
@@ -312,28 +331,47 @@ def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: i
         N_up = be_u[..., :, None] * Zk1[..., :n, n:]
         N_down = tk[..., :, None] * eye_n + al_d[..., :, None] * Zk1[..., n:, n:]
         N = jnp.concatenate([jnp.broadcast_to(N_up, full), jnp.broadcast_to(N_down, full)], axis=-2)  # [.., 2n, n]
-        c_up = tk * s + al_u * (Zg[..., :n] + bk[..., :n]) + be_u * bk1[..., :n]
-        c_down = al_d * bk1[..., n:] + be_d * (Zg[..., n:] + bk[..., n:])
-        c = jnp.concatenate([c_up, jnp.broadcast_to(c_down, c_up.shape)], axis=-1)
-        rhs = jnp.concatenate([N, c[..., None]], axis=-1)  # [.., 2n, n + 1]
-        y = solve_without_pivoting(A, rhs)
-        P, q = y[..., :n], y[..., n]
-        return (P[..., :n, :], q[..., :n]), (P[..., n:, :], q[..., n:], R, s)
+        y = solve_without_pivoting(A, jnp.concatenate([N, jnp.broadcast_to(eye_2n, full[:-2] + (2 * n, 2 * n))], axis=-1))
+        P, A_inv = y[..., :n], y[..., n:]
+        return P[..., :n, :], (P[..., n:, :], A_inv, R)
 
     # Per-layer inputs, leading axis K; arrays broadcast to [N_sun, L, M, ...] inside the step.
-    layers_in = (Z[:-1], Z[1:], b[:-1], b[1:], alpha, beta, tt)
-    (R_top, s_top), (P_low, q_low, R_all, s_all) = jax.lax.scan(up_step, (R0, s0), layers_in)
+    R_top, (P_low, A_inv, R_all) = jax.lax.scan(coefficient_step, R0, (Z[:-1], Z[1:], alpha, beta, tt))
+    R_levels = jnp.concatenate([R_all, R_top[None]], axis=0)  # [K+1, N_sun, L, M, n, n]
 
-    def down_step(d_above, layer):
-        P, q, R, s = layer
-        d = jnp.einsum("...ij,...j->...i", P, d_above) + q
-        u = jnp.einsum("...ij,...j->...i", R, d) + s
-        return d, jnp.concatenate([u, d], axis=-1)
+    def solve(_, r):
+        """``J^-1 r`` by the sweep up (``s_(k+1)`` and ``q_k`` from ``s_k``) and the
+        back-substitution down, with the coefficients above: linear in ``r``, and the program
+        :func:`jax.linear_transpose` turns into the adjoint sweep for the gradient."""
+        r_up, r_down = r[..., :n], r[..., n:]
 
-    d_top = jnp.zeros_like(s_top)
-    _, x_levels = jax.lax.scan(down_step, d_top, (P_low, q_low, R_all, s_all), reverse=True)
-    x_top = jnp.concatenate([s_top, d_top], axis=-1)
-    x_all = jnp.concatenate([x_levels, x_top[None]], axis=0)  # [K+1, N_sun, L, M, 2n]
+        def up_step(s, layer):
+            Zk, al, be, tk, Ak, r_u, r_d = layer
+            Zs = jnp.einsum("Lmij,sLmj->sLmi", Zk[..., :n], s)  # Z_k g, g = [s; 0]
+            c_up = tk * s + al[..., :n] * Zs[..., :n] + r_u
+            c_down = be[..., n:] * Zs[..., n:] + r_d
+            q = jnp.einsum("sLmij,sLmj->sLmi", Ak, jnp.concatenate([c_up, c_down], axis=-1))
+            return q[..., :n], (q[..., n:], s)
+
+        s_top, (q_low, s_all) = jax.lax.scan(up_step, r_up[0], (Z[:-1], alpha, beta, tt, A_inv, r_up[1:], r_down[:-1]))
+
+        def down_step(d_above, layer):
+            P, q = layer
+            d = jnp.einsum("...ij,...j->...i", P, d_above) + q
+            return d, d
+
+        _, d_low = jax.lax.scan(down_step, r_down[-1], (P_low, q_low), reverse=True)
+        d = jnp.concatenate([d_low, r_down[-1:]], axis=0)
+        u = jnp.einsum("ksLmij,ksLmj->ksLmi", R_levels, d) + jnp.concatenate([s_all, s_top[None]], axis=0)
+        return jnp.concatenate([u, d], axis=-1)
+
+    def transpose_solve(_, r):
+        return jax.linear_transpose(lambda v: solve(None, v), r)(r)[0]
+
+    # Gradients by the implicit function theorem (jax.lax.custom_linear_solve): the reverse pass
+    # runs the sweep's adjoint with the same coefficients and differentiates only the optics'
+    # entries of J (transfer), not the eliminations.
+    x_all = jax.lax.custom_linear_solve(transfer, rhs, solve, transpose_solve)  # [K+1, N_sun, L, M, 2n]
 
     m_idx, l_idx = mode_degree_pairs(streams, modes)
     lam_pairs = lam_streams[:, m_idx, l_idx]  # [2n, P]

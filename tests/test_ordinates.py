@@ -124,6 +124,37 @@ def test_sweep_without_pivoting_equals_lapack_on_its_own_systems(x64, case, monk
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(b)), err_msg=name)
 
 
+def test_table_derivatives_forward_against_finite_differences_and_reverse_against_forward(x64):
+    # The tables' derivatives come from the implicit function theorem (custom_linear_solve): in
+    # forward mode the sweep solves for each tangent, in reverse mode its adjoint (the transposed
+    # sweep) runs once. A direction through five fields at once (aerosol, both scale heights, g,
+    # the ground albedo, over a bright ground at a low sun): the forward derivative against a
+    # central difference (rtol 1e-6: the difference's truncation at this step is ~1e-8), and the
+    # reverse one against the forward one by the dot-product test <w, J v> = <J^T w, v> (1e-12:
+    # rounding; a wrong transposition of any step of the sweep is off by O(1)).
+    config = skyjax.SkyConfig(scattering=skyjax.DiscreteOrdinates(streams=6, layers=8, sun_rows=8), shell_count=12)
+    base = skyjax.Atmosphere.earth(ground_albedo=0.6)
+    names = ("aerosol_density", "mie_scale_height_m", "rayleigh_scale_height_m", "mie_g", "ground_albedo")
+    p0 = jnp.asarray([1.0, 1200.0, 8000.0, 0.75, 0.6])
+    scale = jnp.asarray([1.0, 1000.0, 1000.0, 0.1, 0.1])
+
+    def tables(p):
+        atm = base
+        for name, value in zip(names, p):
+            atm = eqx.tree_at(lambda a, name=name: getattr(a, name), atm, value * jnp.ones_like(getattr(base, name)))
+        t = _sky.sky_tables_pure(atm, config).method
+        return jnp.concatenate([t.intensity_moments.ravel(), t.ground_irradiance.ravel(), t.top_exitance.ravel()])
+
+    v = jnp.asarray([0.3, -0.5, 0.2, 0.4, -0.6]) * scale
+    y, jv = jax.jvp(tables, (p0,), (v,))
+    step = 1e-4
+    fd = (tables(p0 + step * v) - tables(p0 - step * v)) / (2.0 * step)
+    np.testing.assert_allclose(jv, fd, rtol=1e-6, atol=1e-6 * float(jnp.max(jnp.abs(fd))))
+    w = jax.random.normal(jax.random.PRNGKey(0), y.shape, y.dtype)
+    (jtw,) = jax.vjp(tables, p0)[1](w)
+    np.testing.assert_allclose(float(jnp.dot(jtw, v)), float(jnp.dot(w, jv)), rtol=1e-12)
+
+
 def test_energy_is_conserved_over_a_white_ground(x64):
     # No absorption anywhere (aerosol albedo 1, no ozone) over a white Lambertian ground in the
     # plane-parallel limit: every photon leaves at the top, so the exitance equals the incident
