@@ -33,6 +33,11 @@ The equations (Chandrasekhar 1960; Stamnes et al. 1988 and the DISORT report, 20
   one sweep up (the reflection ``u_k = R_k d_k + s_k`` of everything below level ``k``, the adding
   method's invariant) and one back-substitution down: ``2 K`` solves of ``2 n x 2 n`` systems, no
   iteration over orders, every order of scattering and of ground reflection at once.
+- Derivatives by the implicit function theorem (``jax.lax.custom_linear_solve``): the levels solve
+  ``J x = r`` with ``J`` and ``r`` functions of the optics, so a tangent is ``J^-1 (dr - dJ x)`` (one
+  more sweep per tangent) and the reverse pass one adjoint sweep ``J^-T`` (the sweep as a program
+  linear in its right side, transposed by JAX) and the derivative of ``J``'s entries; neither
+  differentiates the eliminations.
 
 The sun's factor ``sin^m`` of every mode is divided out analytically (the beam's source uses the
 reduced functions ``Lambda_l^m / sin^m``), and the view's with it: the azimuthal sum at a view
@@ -147,26 +152,56 @@ def level_coordinate(atmosphere, altitude_m, layers: int):
     return jnp.clip(x * layers, 0.0, layers)
 
 
-def solve_without_pivoting(A, b):
+def eliminate_without_pivoting(A, b):
     """``A^-1 b`` for a batch of small systems ``A [..., N, N]``, ``b [..., N, K]``, by Gauss-Jordan
-    elimination without pivoting, the batch as the arrays' last axis (vectorised across systems).
+    elimination without pivoting, the batch as the arrays' last axis (vectorised across systems),
+    and the elimination's ``N`` steps for :func:`solve_factored`: step ``p``'s pivot's reciprocal
+    and its column less the unit vector ``e_p``, ``[N, B]`` and ``[N, N, B]`` (``B`` the
+    flattened batch).
 
     The adding sweep's matrices are ``I - N`` with ``|N|`` elementwise at most mode 0's matrix
     (``|cos m phi| <= 1`` under a phase function >= 0), whose entries are >= 0 and whose spectral
     radius is below 1 while the layer and what lies below it absorb or let out any light: an
     M-matrix, and every other mode's an H-matrix, for which elimination without pivoting is
     stable (Golub and Van Loan, 4.1-4.2). The batch of the sweep's 10 x 10 systems (10 streams,
-    32 sun rows x 3 wavelengths x 10 modes) takes 0.7-0.8 ms here against 1.9 ms for LAPACK's
+    32 sun rows x 3 wavelengths x 10 modes) took 0.7-0.8 ms here against 1.9 ms for LAPACK's
     pivoted solve through XLA on CPU (a factorisation and two triangular solves per system);
     ``SkyConfig()``'s sky 273 -> 156 ms. The tables equal the pivoted solve's to 1e-15 in float64
     (tests/test_ordinates.py)."""
     batch, (n, k) = A.shape[:-2], b.shape[-2:]
     W = jnp.concatenate([A, b], axis=-1).reshape((-1, n, n + k))
-    W = jnp.moveaxis(W, 0, -1)  # [N, N + K, batch]
+    W = jnp.moveaxis(W, 0, -1)  # [N, N + K, B]
+    eye = jnp.eye(n, dtype=A.dtype)[:, :, None]
+    inverse_pivots, columns = [], []
     for p in range(n):
-        row = W[p] / W[p, p]
-        W = (W - W[:, p, None, :] * row[None]).at[p].set(row)
-    return jnp.moveaxis(W[:, n:], -1, 0).reshape(batch + (n, k))
+        inverse_pivot = 1.0 / W[p, p]
+        column = W[:, p]  # [N, B]
+        row = W[p] * inverse_pivot
+        W = (W - column[:, None, :] * row[None]).at[p].set(row)
+        inverse_pivots.append(inverse_pivot)
+        columns.append(column - eye[p])
+    x = jnp.moveaxis(W[:, n:], -1, 0).reshape(batch + (n, k))
+    return x, (jnp.stack(inverse_pivots), jnp.stack(columns))
+
+
+def solve_factored(factors, b):
+    """``A^-1 b`` for ``b [..., N, K]`` from :func:`factor_without_pivoting`'s ``factors`` of
+    ``A [..., N, N]``: the elimination's steps replayed on ``b``. Linear in ``b`` with the factors
+    constant (multiplications, no division by ``b``), so that :func:`jax.linear_transpose` can
+    transpose it."""
+    inverse_pivots, columns = factors
+    batch, (n, k) = b.shape[:-2], b.shape[-2:]
+    c = jnp.moveaxis(b.reshape((-1, n, k)), 0, -1)  # [N, K, B]
+    for p in range(n):
+        # Row p divided by the pivot; every other row less its multiple: c - (column - e_p) c_p'.
+        pivot_row = c[p] * inverse_pivots[p]  # [K, B]
+        c = c - columns[p][:, None, :] * pivot_row[None]
+    return jnp.moveaxis(c, -1, 0).reshape(batch + (n, k))
+
+
+def solve_without_pivoting(A, b):
+    """``A^-1 b`` by :func:`eliminate_without_pivoting`."""
+    return eliminate_without_pivoting(A, b)[0]
 
 
 class ScaledOptics(eqx.Module):
@@ -287,7 +322,6 @@ def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: i
     s0 = (albedo / jnp.pi * direct_ground)[:, :, None, None] * is_zero_mode[None, None, :, None] * jnp.ones((n,), dtype)
     R0 = jnp.broadcast_to(R0[None], (sun_rows,) + R0.shape)  # [N_sun, L, M, n, n]
     eye_n = jnp.eye(n, dtype=dtype)
-    eye_2n = jnp.eye(2 * n, dtype=dtype)
     # Sources on the right of the layer equations below: the beam's source at both ends of a layer
     # for the rows of u_(k+1) and d_k, the ground's emission s_0 for u_0, nothing for d_K.
     b_up, b_down = b[..., :n], b[..., n:]
@@ -307,18 +341,16 @@ def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: i
         down = d[:-1] - tt * d[1:] - alpha[..., n:] * Zx[1:, ..., n:] - beta[..., n:] * Zx[:-1, ..., n:]
         return jnp.concatenate([jnp.concatenate([ground[None], up], axis=0), jnp.concatenate([down, d[-1:]], axis=0)], axis=-1)
 
-    def coefficient_step(R, layer):
-        """One layer of the sweep up: from the reflection ``R_k`` of all below level ``k``, the
-        layer's system ``A`` and its inverse, ``R_(k+1)`` and ``P_k`` of ``d_k = P_k d_(k+1) +
-        q_k``. These depend on the optics alone, not on the sources."""
-        Zk, Zk1, al, be, tk = layer
-        Zk = Zk[None]
-        Zk1 = Zk1[None]
+    def layer_system(R, Zk, Zk1, al, be, tk):
+        """A layer's equations for ``u_(k+1)`` and ``d_k`` given the reflection ``R_k`` of all
+        below level ``k`` (``x_k = G d_k + g``, ``G = [R; I]``, ``g = [s; 0]``):
+        ``A [u_(k+1); d_k] = N d_(k+1) + c``, with
+        up rows ``(I - be Z^uu_(k+1)) u_(k+1) - (t R + al Z^u_k G) d_k = be Z^ud_(k+1) d_(k+1) + c_up``,
+        down rows ``-al Z^du_(k+1) u_(k+1) + (I - be Z^d_k G) d_k = (t + al Z^dd_(k+1)) d_(k+1) + c_down``.
+        Returns ``A`` and ``N`` (they depend on the optics, not on the sources)."""
+        Zk, Zk1 = Zk[None], Zk1[None]
         al_u, al_d = al[..., :n], al[..., n:]
         be_u, be_d = be[..., :n], be[..., n:]
-        # x_k = G d_k + g, G = [R; I], g = [s; 0]; unknowns u_(k+1) and d_k, given d_(k+1):
-        # Up rows: (I - be Z^uu_(k+1)) u_(k+1) - (t R + al Z^u_k G) d_k = be Z^ud_(k+1) d_(k+1) + c_up
-        # Down rows: -al Z^du_(k+1) u_(k+1) + (I - be Z^d_k G) d_k = (t + al Z^dd_(k+1)) d_(k+1) + c_down
         G = jnp.concatenate([R, jnp.broadcast_to(eye_n, R.shape)], axis=-2)  # [.., 2n, n]
         ZG = Zk @ G  # [.., 2n, n]
         top_left = eye_n - be_u[..., :, None] * Zk1[..., :n, :n]
@@ -331,46 +363,75 @@ def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: i
         N_up = be_u[..., :, None] * Zk1[..., :n, n:]
         N_down = tk[..., :, None] * eye_n + al_d[..., :, None] * Zk1[..., n:, n:]
         N = jnp.concatenate([jnp.broadcast_to(N_up, full), jnp.broadcast_to(N_down, full)], axis=-2)  # [.., 2n, n]
-        y = solve_without_pivoting(A, jnp.concatenate([N, jnp.broadcast_to(eye_2n, full[:-2] + (2 * n, 2 * n))], axis=-1))
-        P, A_inv = y[..., :n], y[..., n:]
-        return P[..., :n, :], (P[..., n:, :], A_inv, R)
+        return A, N
 
-    # Per-layer inputs, leading axis K; arrays broadcast to [N_sun, L, M, ...] inside the step.
-    R_top, (P_low, A_inv, R_all) = jax.lax.scan(coefficient_step, R0, (Z[:-1], Z[1:], alpha, beta, tt))
-    R_levels = jnp.concatenate([R_all, R_top[None]], axis=0)  # [K+1, N_sun, L, M, n, n]
+    def layer_source(s, Zk, al, be, tk, r_u, r_d):
+        """The layer equations' ``c = [c_up; c_down]`` from ``s_k`` and the right side ``r``: linear
+        in both."""
+        Zs = jnp.einsum("Lmij,sLmj->sLmi", Zk[..., :n], s)  # Z_k g, g = [s; 0]
+        return jnp.concatenate([tk * s + al[..., :n] * Zs[..., :n] + r_u, be[..., n:] * Zs[..., n:] + r_d], axis=-1)
 
-    def solve(_, r):
-        """``J^-1 r`` by the sweep up (``s_(k+1)`` and ``q_k`` from ``s_k``) and the
-        back-substitution down, with the coefficients above: linear in ``r``, and the program
-        :func:`jax.linear_transpose` turns into the adjoint sweep for the gradient."""
-        r_up, r_down = r[..., :n], r[..., n:]
-
-        def up_step(s, layer):
-            Zk, al, be, tk, Ak, r_u, r_d = layer
-            Zs = jnp.einsum("Lmij,sLmj->sLmi", Zk[..., :n], s)  # Z_k g, g = [s; 0]
-            c_up = tk * s + al[..., :n] * Zs[..., :n] + r_u
-            c_down = be[..., n:] * Zs[..., n:] + r_d
-            q = jnp.einsum("sLmij,sLmj->sLmi", Ak, jnp.concatenate([c_up, c_down], axis=-1))
-            return q[..., :n], (q[..., n:], s)
-
-        s_top, (q_low, s_all) = jax.lax.scan(up_step, r_up[0], (Z[:-1], alpha, beta, tt, A_inv, r_up[1:], r_down[:-1]))
-
+    def back_substitution(P_low, q_low, R_all, s_all, R_top, s_top, d_top):
+        """Levels ``[K+1, N_sun, L, M, 2n]`` from ``d_k = P_k d_(k+1) + q_k`` down from ``d_K`` and
+        ``u_k = R_k d_k + s_k``."""
         def down_step(d_above, layer):
             P, q = layer
             d = jnp.einsum("...ij,...j->...i", P, d_above) + q
             return d, d
 
-        _, d_low = jax.lax.scan(down_step, r_down[-1], (P_low, q_low), reverse=True)
-        d = jnp.concatenate([d_low, r_down[-1:]], axis=0)
-        u = jnp.einsum("ksLmij,ksLmj->ksLmi", R_levels, d) + jnp.concatenate([s_all, s_top[None]], axis=0)
+        _, d_low = jax.lax.scan(down_step, d_top, (P_low, q_low), reverse=True)
+        d = jnp.concatenate([d_low, d_top[None]], axis=0)
+        R = jnp.concatenate([R_all, R_top[None]], axis=0)
+        u = jnp.einsum("ksLmij,ksLmj->ksLmi", R, d) + jnp.concatenate([s_all, s_top[None]], axis=0)
         return jnp.concatenate([u, d], axis=-1)
 
-    def transpose_solve(_, r):
-        return jax.linear_transpose(lambda v: solve(None, v), r)(r)[0]
+    # Per-layer inputs, leading axis K; arrays broadcast to [N_sun, L, M, ...] inside the steps.
+    layers_in = (Z[:-1], Z[1:], alpha, beta, tt)
 
-    # Gradients by the implicit function theorem (jax.lax.custom_linear_solve): the reverse pass
-    # runs the sweep's adjoint with the same coefficients and differentiates only the optics'
-    # entries of J (transfer), not the eliminations.
+    def solve(_, r):
+        """``J^-1 r``: the sweep up (the reflection ``u_k = R_k d_k + s_k`` of all below level ``k``,
+        the adding method's invariant; each layer's system eliminated with its right sides) and
+        the back-substitution down."""
+        r_up, r_down = r[..., :n], r[..., n:]
+
+        def up_step(carry, layer):
+            R, s = carry
+            (Zk, Zk1, al, be, tk), r_u, r_d = layer
+            A, N = layer_system(R, Zk, Zk1, al, be, tk)
+            y = solve_without_pivoting(A, jnp.concatenate([N, layer_source(s, Zk, al, be, tk, r_u, r_d)[..., None]], axis=-1))
+            P, q = y[..., :n], y[..., n]
+            return (P[..., :n, :], q[..., :n]), (P[..., n:, :], q[..., n:], R, s)
+
+        (R_top, s_top), (P_low, q_low, R_all, s_all) = jax.lax.scan(up_step, (R0, r_up[0]), (layers_in, r_up[1:], r_down[:-1]))
+        return back_substitution(P_low, q_low, R_all, s_all, R_top, s_top, r_down[-1])
+
+    def transpose_solve(_, r):
+        """``J^-T r`` for the reverse pass: the sweep's coefficients again, with each layer's
+        elimination kept (:func:`eliminate_without_pivoting`), then the sweep as a program linear
+        in its right side (:func:`solve_factored`), transposed by :func:`jax.linear_transpose`."""
+        def coefficient_step(R, layer):
+            Zk, Zk1, al, be, tk = layer
+            P, factors = eliminate_without_pivoting(*layer_system(R, Zk, Zk1, al, be, tk))
+            return P[..., :n, :], (P[..., n:, :], factors, R)
+
+        R_top, (P_low, factors, R_all) = jax.lax.scan(coefficient_step, R0, layers_in)
+
+        def linear_solve(v):
+            v_up, v_down = v[..., :n], v[..., n:]
+
+            def up_step(s, layer):
+                (Zk, _, al, be, tk), Fk, r_u, r_d = layer
+                q = solve_factored(Fk, layer_source(s, Zk, al, be, tk, r_u, r_d)[..., None])[..., 0]
+                return q[..., :n], (q[..., n:], s)
+
+            s_top, (q_low, s_all) = jax.lax.scan(up_step, v_up[0], (layers_in, factors, v_up[1:], v_down[:-1]))
+            return back_substitution(P_low, q_low, R_all, s_all, R_top, s_top, v_down[-1])
+
+        return jax.linear_transpose(linear_solve, r)(r)[0]
+
+    # Gradients by the implicit function theorem (jax.lax.custom_linear_solve): the tangents and
+    # the reverse pass differentiate only the optics' entries of J (transfer), not the sweep's
+    # eliminations; the reverse pass runs the sweep's adjoint once.
     x_all = jax.lax.custom_linear_solve(transfer, rhs, solve, transpose_solve)  # [K+1, N_sun, L, M, 2n]
 
     m_idx, l_idx = mode_degree_pairs(streams, modes)
