@@ -185,7 +185,7 @@ def eliminate_without_pivoting(A, b):
 
 
 def solve_factored(factors, b):
-    """``A^-1 b`` for ``b [..., N, K]`` from :func:`factor_without_pivoting`'s ``factors`` of
+    """``A^-1 b`` for ``b [..., N, K]`` from :func:`eliminate_without_pivoting`'s ``factors`` of
     ``A [..., N, N]``: the elimination's steps replayed on ``b``. Linear in ``b`` with the factors
     constant (multiplications, no division by ``b``), so that :func:`jax.linear_transpose` can
     transpose it."""

@@ -95,6 +95,13 @@ def test_elimination_without_pivoting_against_lapack(x64):
     b = rng.normal(size=(2, 3, 10, 6))
     x = np.asarray(_ordinates.solve_without_pivoting(jnp.asarray(A), jnp.asarray(b)))
     np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=0, atol=1e-12)
+    # The elimination's steps kept and replayed on other right sides (the adjoint sweep's solve),
+    # and that replay transposed by JAX: A^-T.
+    _, factors = _ordinates.eliminate_without_pivoting(jnp.asarray(A), jnp.asarray(b))
+    c = rng.normal(size=(2, 3, 10, 2))
+    np.testing.assert_allclose(np.asarray(_ordinates.solve_factored(factors, jnp.asarray(c))), np.linalg.solve(A, c), rtol=0, atol=1e-12)
+    (transposed,) = jax.linear_transpose(lambda v: _ordinates.solve_factored(factors, v), jnp.asarray(c))(jnp.asarray(c))
+    np.testing.assert_allclose(np.asarray(transposed), np.linalg.solve(np.swapaxes(A, -1, -2), c), rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("case", ["white_ground", "thick_haze", pytest.param("thick_haze_32_streams", marks=pytest.mark.slow)])
