@@ -54,8 +54,8 @@ def enforce(rules, subject, value_of=None):
     values are concrete, else the same rules as runtime errors on the traced values.
 
     ``value_of(subject, name)``: the value a rule is about (default: ``subject`` itself, or its
-    field ``name`` when ``subject`` is an ``eqx.Module``); on traced values the checked value is
-    put back in its place.
+    field ``name`` when ``subject`` is an ``eqx.Module``); on traced values the whole ``subject``
+    passes through one check.
     """
     module = isinstance(subject, eqx.Module)
     if value_of is None:
@@ -70,15 +70,13 @@ def enforce(rules, subject, value_of=None):
             if not bool(np.all(rule.valid(values))):
                 raise ValueError(f"{rule.name} must be {rule.requirement}, got {_describe(value_of(subject, rule.name))}")
         return subject
-    for rule in rules:
-        bad = jnp.logical_not(jnp.all(rule.valid(subject)))
-        message = f"{rule.name} must be {rule.requirement}"
-        if module:
-            checked = eqx.error_if(getattr(subject, rule.name), bad, message)
-            subject = eqx.tree_at(lambda m, name=rule.name: getattr(m, name), subject, checked)
-        else:
-            subject = eqx.error_if(subject, bad, message)
-    return subject
+    # Traced: every rule in one runtime check (naming the first broken rule), not one check per
+    # rule. Each check is a conditional around a host callback that the rest of the program
+    # waits for: the 20 rules of an Atmosphere, one by one, doubled the fast preset's sky inside
+    # a caller's jit (14.5 against 6.7 ms for 7371 views; docs/speed.md).
+    bad = jnp.stack([jnp.logical_not(jnp.all(rule.valid(subject))) for rule in rules])
+    messages = [f"{rule.name} must be {rule.requirement}" for rule in rules]
+    return eqx.branched_error_if(subject, jnp.any(bad), jnp.argmax(bad), messages)
 
 
 def finite(x):
