@@ -322,9 +322,9 @@ class SkyConfig:
           20 shells, a 32 x 64 transmittance table (the grid's 416 rays in one chunk):
           (a) DISORT 0.13 / 0.58 / 0.91 % (DISORT-8 itself: 0.32 / 1.1 / 1.5 %), Monte Carlo
           0.35 / 0.89 % and 0.73 / 1.26 % (at the horizon itself median 2.4 / 2.5 %, max 3.2 %);
-          in twilight (sun -3°) median 0.83 / 0.81 %, p95 3.8 / 3.6 % (max 14 / 13 %); 0.53 / 0.65
-          times DISORT-8's time (min / median, ``bench_vs_disort.py``; 0.54 / 0.55 in the run
-          before; 0.94 / 0.93 in the
+          in twilight (sun -3°) median 0.83 / 0.81 %, p95 3.8 / 3.6 % (max 14 / 13 %); 0.53 / 0.54
+          times DISORT-8's time (min / median, ``bench_vs_disort.py``; 0.54 / 0.55 in an earlier
+          run; 0.94 / 0.93 in the
           candidates' run, in chunks of 16 grid rays), 3-5 s to compile. No ray is traced per view:
           the single scattering's geometry comes from the view grid (the exact single scattering
           of the 7371 rays alone takes 0.7-1.2 times DISORT-8's time). The 20 shells set the
