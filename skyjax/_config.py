@@ -346,8 +346,8 @@ class SkyConfig:
         - ``"seed"``: the seed paper's method, ``ExactOrders(orders=2, n_omega=15)`` (orders 1 and 2,
           Rayleigh and Mie in both), 40 shells, its 32 x 60 map: (b) 0.11 s (for the 16 x 32 map
           of (b); 0.24-0.37 s before the single-scattering table's node layout); 6.1 / 4.9 / 11 %
-          (orders >= 3 missing); the paper's whole workload (its 32 x 60 map), 135 ms steady as
-          ``skyjax.sky_map`` is called with a known atmosphere, the first call 3.3 s, and 171-173
+          (orders >= 3 missing); the paper's whole workload (its 32 x 60 map), 95-96 ms steady as
+          ``skyjax.sky_map`` is called with a known atmosphere, the first call 2.5 s, and 124-133
           ms jitted with the Atmosphere traced (sun 10° / 60°,
           ``experiments/results/bench_orders.json``; 0.36-0.67 s before the node layout).
         - ``"draft"``: single scattering, 10 uniform shells: (b) 2.9-4.4 ms (3.2 ms in the latest
