@@ -117,6 +117,19 @@ def test_invalid_values_are_refused_inside_jit():
     with pytest.raises(Exception, match="aerosol_density"):
         zenith(-1.0).block_until_ready()
 
+    # Every rule of the Atmosphere is one runtime check when traced: it names the broken field,
+    # the first in the rules' order where several are broken.
+    @jax.jit
+    def zenith_with(g, albedo):
+        a = eqx.tree_at(lambda a: (a.mie_g, a.ground_albedo), atm, (g, albedo))
+        return skyjax.radiance(a, sun, jnp.array([0.0, 0.0, 1.0]), config)
+
+    assert np.all(np.isfinite(np.asarray(zenith_with(0.7, 0.3))))
+    with pytest.raises(Exception, match="ground_albedo must be in"):
+        zenith_with(0.7, 1.5).block_until_ready()
+    with pytest.raises(Exception, match="mie_g must be in"):
+        zenith_with(1.2, 1.5).block_until_ready()
+
 
 def test_quality_presets():
     # The presets are measured points of accuracy against time (SkyConfig.preset's docstring);
