@@ -4,8 +4,9 @@ A :class:`Rule` names a parameter, says what its values must satisfy (a function
 ``jnp`` that works on concrete and traced arrays alike) and how to say it. :func:`enforce`
 applies a list of rules: when every value is known (no tracer) it raises a ``ValueError`` that
 names the parameter, its valid range and the value, before any work; when a value is traced
-(inside a user's ``jax.jit``, or a fit) it attaches the same rule through ``eqx.error_if``, whose
-error message starts with the same sentence (``EQX_ON_ERROR=nan`` gives NaNs instead).
+(inside a user's ``jax.jit``, or a fit) it attaches the same rules as one runtime check
+(``eqx.branched_error_if``), whose error message starts with the same sentence for the first rule
+broken (``EQX_ON_ERROR=nan`` gives NaNs instead).
 
 The checks of the call arguments every entry point shares (viewer altitude, sun direction, view
 directions, scene distances) are here, so each exists once.
