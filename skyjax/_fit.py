@@ -92,8 +92,12 @@ from ._geometry import direction
 from ._image import projection_directions
 from ._safe import safe_divide
 from ._sky import (SkyMap, check_solar_irradiance, check_types, counted, map_directions, padded_view_count, sample_sky_map,
-                   sky_tables_pure, tables_grid_light, tables_radiance, to_units)
+                   sky_tables_pure, tables_grid_light, tables_radiance, to_units, view_shell_bound)
 from ._xla import filter_jit
+
+# Fields that move the sampling shells (skyjax._rays.shell_altitudes): fitting one keeps every
+# ray's descending slots.
+_SHELL_FIELDS = ("top_radius_m", "bottom_radius_m", "rayleigh_scale_height_m")
 
 # Atmosphere fields that can be fitted, with their coordinate map.
 _POSITIVE = ("aerosol_density", "mie_scale_height_m", "rayleigh_scale_height_m", "rayleigh_density", "aod_550")
@@ -224,6 +228,10 @@ class FitSetup(eqx.Module):
     residual: str = eqx.field(static=True)
     huber_delta: float | None = eqx.field(static=True)
     model: str = eqx.field(static=True, default="rays")
+    # The shells the view rays cross on their way down (skyjax._sky.view_shell_bound) from the
+    # start atmosphere and the data's altitude, where no fitted value moves the shells: about half
+    # the samples of a ray for a viewer near the ground, the same radiance.
+    descending_shells: int | None = eqx.field(static=True, default=None)
 
 
 def _atmosphere_and_sun(setup: FitSetup, data: FitData, x):
@@ -257,11 +265,11 @@ def _model(setup: FitSetup, data: FitData, x):
     if setup.model == "map":
         # The sky map of config (map_shape over elevation_range_deg), interpolated at the samples.
         elevation, azimuth, map_views = map_directions(setup.config, data.views.dtype)
-        sky = SkyMap(radiance=tables_radiance(tables, sun, map_views, data.altitude_m),
+        sky = SkyMap(radiance=tables_radiance(tables, sun, map_views, data.altitude_m, setup.descending_shells),
                      elevation=elevation, azimuth=azimuth, wavelengths_nm=atmosphere.wavelengths_nm, sun_direction=sun)
         rad = sample_sky_map(sky, data.views)
     else:
-        rad = _chunked_radiance(tables, sun, data.views, data.altitude_m, setup.config.ray_batch_size)
+        rad = _chunked_radiance(tables, sun, data.views, data.altitude_m, setup.config.ray_batch_size, setup.descending_shells)
     return to_units(rad, atmosphere, setup.units) @ data.channel_matrix
 
 
@@ -309,18 +317,19 @@ def _linearised_model_jvp(setup, primals, tangents):
     return (model, jacobian), (model_dot, jnp.zeros_like(jacobian))
 
 
-def _chunked_radiance(tables, sun, views, altitude, chunk):
+def _chunked_radiance(tables, sun, views, altitude, chunk, descending_shells=None):
     """``tables_radiance`` of views ``[N, 3]`` in chunks of ``chunk`` rays (``lax.map``): the fit
     differentiates in forward mode, whose tangents go through the same chunks, so its memory grows
     with the chunk, not with the pixels. (The last chunk is padded with copies of the last view
     and cut off.)"""
     n = views.shape[0]
     if chunk is None or n <= chunk:
-        return tables_radiance(tables, sun, views, altitude)
+        return tables_radiance(tables, sun, views, altitude, descending_shells)
     count = -(-n // chunk)
     padded = jnp.concatenate([views, jnp.broadcast_to(views[-1:], (count * chunk - n, 3))], axis=0)
-    light = tables_grid_light(tables, sun, altitude)  # a method's view grid: once, not per chunk
-    out = jax.lax.map(lambda v: tables_radiance(tables, sun, v, altitude, grid_light=light), padded.reshape(count, chunk, 3))
+    light = tables_grid_light(tables, sun, altitude, descending_shells)  # a method's view grid: once, not per chunk
+    out = jax.lax.map(lambda v: tables_radiance(tables, sun, v, altitude, descending_shells, grid_light=light),
+                      padded.reshape(count, chunk, 3))
     return out.reshape(count * chunk, -1)[:n]
 
 
@@ -836,8 +845,10 @@ def fit(
 
     if model not in ("rays", "map"):
         raise ValueError(f"model must be 'rays' or 'map', got {model!r}")
+    moves_shells = any(name in _SHELL_FIELDS for name in names)
     setup = FitSetup(names=names, config=config, units=units, exposure=exposure, fit_exposure=fit_exposure,
-                   residual=residual, huber_delta=None if huber_delta is None else float(huber_delta), model=model)
+                     residual=residual, huber_delta=None if huber_delta is None else float(huber_delta), model=model,
+                     descending_shells=None if moves_shells else view_shell_bound(atmosphere, altitude, config))
     arrays = FitData(
         atmosphere=canonical_atmosphere(atmosphere),
         starts=jnp.asarray(starts, dtype=dtype).reshape(len(names)),

@@ -126,13 +126,14 @@ def tables_radiance(tables: SkyTables, sun, views, altitude, descending_shells: 
                               descending_shells, grid_light)
 
 
-def tables_grid_light(tables: SkyTables, sun, altitude):
+def tables_grid_light(tables: SkyTables, sun, altitude, descending_shells: int | None = None):
     """The diffuse light on the method's view grid (``skyjax._gather.diffuse_grid_light``) for
     calls of :func:`tables_radiance` that share one sun and viewer, or None when the method has
-    no view grid."""
+    no view grid (``descending_shells``: as :func:`tables_radiance`'s)."""
     if tables.config.scattering.view_grid is None or jnp.ndim(altitude) != 0:
         return None
-    return diffuse_grid_light(tables.atmosphere, tables.transmittance, tables.method, sun, altitude, tables.config)
+    return diffuse_grid_light(tables.atmosphere, tables.transmittance, tables.method, sun, altitude, tables.config,
+                              descending_shells)
 
 
 def view_shell_bound(atmosphere, altitude, config: SkyConfig) -> int | None:

@@ -7,6 +7,8 @@ pixels carry most of the noise and most of the weight). All fits of one setup sh
 compilation (module-scoped data, same padded sizes), which keeps this file fast.
 """
 
+import warnings
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -352,3 +354,34 @@ def test_a_fit_of_few_samples_traces_their_own_rays():
     assert _fit._model_config(small_map, 1_000_000, "map").scattering.view_grid is None
     isotropic = skyjax.SkyConfig(scattering=skyjax.IsotropicMultiple())
     assert _fit._model_config(isotropic, 128, "rays") == isotropic
+
+
+def test_the_model_leaves_out_the_descending_slots_where_no_fitted_value_moves_the_shells(monkeypatch):
+    # A fit computes the shells its rays cross on their way down from the start atmosphere and
+    # the data's altitude (skyjax._sky.view_shell_bound), unless a fitted value moves the shells
+    # (the scale height of exponential shells, the radii). The model with that bound equals the
+    # model with every slot (float32 rounding of differently fused programs: 1e-5), for rays and
+    # for the sky-map model, and the bound is 2 for a viewer at 10 m.
+    seen = []
+    real_solve = _fit._solve
+    monkeypatch.setattr(_fit, "_solve", lambda setup, *args: seen.append(setup) or real_solve(setup, *args))
+    measured = synthetic(10.0, seed=3)
+    for names in (("aerosol_density",), ("aerosol_density", "rayleigh_scale_height_m")):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # two steps do not converge: only the setup is looked at
+            skyjax.fit(alien_atmosphere(**START), SUN, VIEWS, measured, CONFIG, parameters=names, altitude_m=10.0,
+                       residual="log", max_steps=2)
+    assert seen[0].descending_shells == 2 and seen[1].descending_shells is None
+    atmosphere = alien_atmosphere(**TRUTH)
+    views = jnp.asarray(VIEWS.reshape(-1, 3)[::5])
+    data = _fit.FitData(atmosphere=atmosphere, starts=jnp.asarray([2.0]), sun_azimuth_rad=jnp.asarray(np.deg2rad(150.0)),
+                        sun_elevation_rad=jnp.asarray(np.deg2rad(20.0)), altitude_m=jnp.asarray(10.0), views=views,
+                        measured=jnp.ones((views.shape[0], 3)), weights=jnp.ones((views.shape[0], 3)), channel_matrix=jnp.eye(3),
+                        channel_scale=jnp.ones(3), log_floor=jnp.full(3, 1e-12), log_exposure_start=jnp.zeros(3))
+    for model in ("rays", "map"):
+        setups = [_fit.FitSetup(names=("aerosol_density",), config=CONFIG, units="relative", exposure="per_channel",
+                                fit_exposure=False, residual="log", huber_delta=None, model=model, descending_shells=bound)
+                  for bound in (None, 2)]
+        every, bounded = (np.asarray(jax.jit(lambda d, s=s: _fit._model(s, d, jnp.asarray([0.1])))(data)) for s in setups)
+        assert np.all(every > 0)
+        np.testing.assert_allclose(bounded, every, rtol=1e-5)
