@@ -408,7 +408,10 @@ def ordinate_tables(atmosphere, transmittance: TransmittanceTable, *, streams: i
     def transpose_solve(_, r):
         """``J^-T r`` for the reverse pass: the sweep's coefficients again, with each layer's
         elimination kept (:func:`eliminate_without_pivoting`), then the sweep as a program linear
-        in its right side (:func:`solve_factored`), transposed by :func:`jax.linear_transpose`."""
+        in its right side (:func:`solve_factored`), transposed by :func:`jax.linear_transpose`.
+        The coefficients are recomputed here, not kept from :func:`solve`: keeping every
+        elimination's steps in the forward pass made the tables' forward 1.2-1.7 times slower
+        (docs/method.md), while redoing them costs one forward sweep in reverse mode only."""
         def coefficient_step(R, layer):
             Zk, Zk1, al, be, tk = layer
             P, factors = eliminate_without_pivoting(*layer_system(R, Zk, Zk1, al, be, tk))
