@@ -36,6 +36,9 @@ _PUBLIC = {
     "AerialPerspective": "_aerial",
     "haze_image": "_aerial",
     "Atmosphere": "_atmosphere",
+    "AccuracyWarning": "_checks",
+    "twilight_flag": "_checks",
+    "VALIDATED_SUN_ELEVATION_DEG": "_checks",
     "aerosol_angstrom_exponent": "_atmosphere",
     "aerosol_optical_depth": "_atmosphere",
     "aerosol_optical_depth_at": "_atmosphere",
@@ -161,6 +164,11 @@ if TYPE_CHECKING:  # what static tools see: the eager imports
         render_batch as render_batch,
         sky_map_batch as sky_map_batch,
         stack_atmospheres as stack_atmospheres,
+    )
+    from ._checks import (
+        AccuracyWarning as AccuracyWarning,
+        twilight_flag as twilight_flag,
+        VALIDATED_SUN_ELEVATION_DEG as VALIDATED_SUN_ELEVATION_DEG,
     )
     from ._camera import (
         PinholeCamera as PinholeCamera,

@@ -22,7 +22,7 @@ import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
 from ._atmosphere import Atmosphere, canonical_atmosphere, checked
-from ._checks import checked_altitude, checked_suns
+from ._checks import checked_altitude, checked_suns, flag_twilight
 from ._config import SkyConfig
 from ._image import SkyImage, check_image_size, image_radiance, projection_directions
 from ._sky import (SkyMap, check_solar_irradiance, check_types, counted, map_directions, sky_tables_pure, tables_radiance,
@@ -51,6 +51,7 @@ def _prepare(atmosphere, sun_directions, altitude_m, config, units):
     atmosphere = canonical_atmosphere(atmosphere)
     dtype = atmosphere.bottom_radius_m.dtype
     suns = checked_suns(sun_directions, dtype)
+    flag_twilight(config.scattering, suns)
     if _is_stacked(atmosphere) and atmosphere.wavelengths_nm.shape[0] != suns.shape[0]:
         raise ValueError(
             f"a stacked atmosphere must have one entry per sun direction: {atmosphere.wavelengths_nm.shape[0]} "

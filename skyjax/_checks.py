@@ -14,6 +14,10 @@ directions, scene distances) are here, so each exists once.
 
 from __future__ import annotations
 
+import math
+import os
+import sys
+import warnings
 from typing import Callable, NamedTuple
 
 import equinox as eqx
@@ -120,6 +124,56 @@ def checked_suns(sun_directions, dtype):
     if suns.ndim != 2 or suns.shape[1] != 3 or suns.shape[0] == 0:
         raise ValueError(f"sun_directions must have shape [count >= 1, 3], got {suns.shape}")
     return enforce((SUN_RULES[0]._replace(name="sun_directions"),), suns)
+
+
+class AccuracyWarning(UserWarning):
+    """A result outside the range its configuration is validated for (computed, but not vouched
+    for): the message names the value, the range and what is known beyond it."""
+
+
+# The deepest twilight an independent reference covers: the spherical Monte Carlo's sun 3 degrees
+# below the horizon (tests/data/ordinates_reference.npz, docs/accuracy.md).
+VALIDATED_SUN_ELEVATION_DEG = -3.0
+# Below it by more than a float32 unit vector's rounding (1e-5 deg) counts as below.
+_ELEVATION_TOLERANCE_DEG = 1e-3
+_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
+
+
+def _outside_package_stacklevel() -> int:
+    """The ``stacklevel`` of the first caller outside skyjax (a warning points at user code)."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and os.path.dirname(os.path.abspath(frame.f_code.co_filename)) == _PACKAGE_DIR:
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def sun_elevation_deg(sun_direction) -> float | None:
+    """The lowest elevation above the viewer's horizon [deg] of known ENU sun directions
+    ``[..., 3]``; None when they are traced."""
+    sun = concrete(sun_direction)
+    if sun is None:
+        return None
+    sun = np.asarray(sun, dtype=float).reshape(-1, 3)
+    return math.degrees(float(np.min(np.arctan2(sun[:, 2], np.hypot(sun[:, 0], sun[:, 1])))))
+
+
+def twilight_flag(method, sun_direction) -> str | None:
+    """Why ``method`` cannot vouch for the sky of known sun directions ``[..., 3]`` (the lowest
+    below :data:`VALIDATED_SUN_ELEVATION_DEG`), or None (validated, traced suns, or a method
+    without a twilight limit)."""
+    note = method.twilight_note()
+    elevation = sun_elevation_deg(sun_direction)
+    if note is None or elevation is None or elevation >= VALIDATED_SUN_ELEVATION_DEG - _ELEVATION_TOLERANCE_DEG:
+        return None
+    return (f"the sun at {elevation:.1f} deg elevation is below {VALIDATED_SUN_ELEVATION_DEG:g} deg, the deepest "
+            f"twilight {type(method).__name__} is validated for (a spherical Monte Carlo): {note}")
+
+
+def flag_twilight(method, sun_direction) -> None:
+    """Warn (:class:`AccuracyWarning`) with :func:`twilight_flag`'s reason, if any."""
+    reason = twilight_flag(method, sun_direction)
+    if reason is not None:
+        warnings.warn(reason, AccuracyWarning, stacklevel=_outside_package_stacklevel())
 
 
 def checked_views(view_directions, dtype):

@@ -33,6 +33,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 
 import numpy as np
 
@@ -666,6 +667,9 @@ def _render(args) -> int:
     with _dtype_scope(dtype):
         atmosphere = _atmosphere(args, wavelengths)
         sun = skyjax.sun_direction(args.sun_azimuth, args.sun_elevation)
+        flag = skyjax.twilight_flag(config.scattering, sun)
+        if flag:
+            _say(f"skyjax render: warning: {flag}")
         start = time.perf_counter()
         _say(f"skyjax render: {args.projection} {cols} x {rows}, {len(wavelengths)} wavelengths, "
              f"sun at {args.sun_elevation:g} deg elevation, {args.sun_azimuth:g} deg azimuth; compiling and computing "
@@ -688,6 +692,7 @@ def _render(args) -> int:
         "config": config.to_dict(),
         "dtype": dtype,
         "skyjax_version": skyjax.__version__,
+        **({"accuracy_warning": flag} if flag else {}),
     }
     with atomic_paths([args.output, png]) as (exr_tmp, png_tmp):
         skyjax.write_exr(exr_tmp, rgb, spectral=spectral, wavelengths_nm=wavelengths, metadata=metadata,
@@ -817,6 +822,13 @@ def _batch(args) -> int:
         manifest = {"skyjax_version": skyjax.__version__, "settings": settings,
                     "skies": [{**s, "done": s["index"] in done} for s in skies]}
         _write_json_atomic(manifest_path, manifest)
+        flags = {s["index"]: skyjax.twilight_flag(config.scattering, skyjax.sun_direction(s["sun_azimuth_deg"], s["sun_elevation_deg"]))
+                 for s in skies}
+        flagged = [s for s in skies if flags[s["index"]]]
+        if flagged:
+            lowest = min(flagged, key=lambda s: s["sun_elevation_deg"])
+            _say(f"skyjax batch: warning: {len(flagged)} of {len(skies)} skies are flagged (accuracy_warning in their files); the "
+                 f"lowest: {flags[lowest['index']]}")
         _say(f"skyjax batch: {len(skies)} skies ({len(done)} already written) -> {args.output}; compiling and computing ...")
         start = time.perf_counter()
         chunk = args.batch_size * max(1, len(importlib.import_module("jax").devices()))
@@ -834,7 +846,8 @@ def _batch(args) -> int:
                 metadata = {"sun_azimuth_deg": s["sun_azimuth_deg"], "sun_elevation_deg": s["sun_elevation_deg"],
                             **{k: settings[k] for k in ("viewer_altitude_m", "projection", "atmosphere", "config", "dtype")},
                             "units": "W m^-2 sr^-1 nm^-1 (spectral); linear sRGB = CIE 1931 integral of the spectrum",
-                            "skyjax_version": skyjax.__version__}
+                            "skyjax_version": skyjax.__version__,
+                            **({"accuracy_warning": flags[s["index"]]} if flags[s["index"]] else {})}
                 skyjax.write_exr(os.path.join(args.output, s["file"]), sky_rgb, spectral=sky_spectral,
                                  wavelengths_nm=wavelengths, metadata=metadata, emissive_units=skyjax.EMISSIVE_UNITS)
                 manifest["skies"][s["index"]]["done"] = True
@@ -1079,6 +1092,9 @@ def _fit(args) -> int:
     config = _budgeted(config, args, len(wavelengths), dtype, parallel=FIT_RAY_COPIES * (len(args.fit) + 2))
     with _dtype_scope(dtype):
         atmosphere = _atmosphere(args, wavelengths, mie_scale_height_m=args.mie_scale_height, mie_g=args.mie_g)
+        flag = skyjax.twilight_flag(config.scattering, sun)
+        if flag:
+            _say(f"skyjax fit: warning: {flag}")
         _say(f"skyjax fit: {cols} x {rows} pixels ({int(valid.sum())} valid), fitting {', '.join(args.fit)}; "
              "compiling and solving ...")
         try:
@@ -1099,6 +1115,7 @@ def _fit(args) -> int:
         "model": args.model,
         "config": config.to_dict(), "dtype": dtype, "result": result.to_dict(),
         "fitted_atmosphere": result.atmosphere.to_dict(), "skyjax_version": skyjax.__version__,
+        **({"accuracy_warning": flag} if flag else {}),
     }
     residuals = np.where(result.mask, result.residuals, 0.0)
     channels = residuals.shape[-1]
@@ -1125,7 +1142,9 @@ def main(argv=None) -> int:
     try:
         # Compiled programs persist across runs (docs/cli.md; SKYJAX_CACHE_DIR="" turns it off).
         skyjax.enable_compilation_cache()
-        with _interrupts_recorded():
+        with _interrupts_recorded(), warnings.catch_warnings():
+            # A command says what it cannot vouch for in one line of its own (and in its files).
+            warnings.simplefilter("ignore", skyjax.AccuracyWarning)
             return commands[args.command](args)
     except CommandLineError as e:
         print(f"skyjax {args.command}: error: {e}", file=sys.stderr)

@@ -336,8 +336,11 @@ class SkyConfig:
           ``SkyConfig()`` on ``Atmosphere.earth()`` (with its ozone; 400 views from 1° up, 680 /
           550 / 440 nm) the median difference is 0.3 / 3.8 / 0.3 % at sun -3° (550 nm: the
           ozone's Chappuis band, which 16 layers resolve coarsely) and 2.7 / 13 / 11 % at -5°
-          (p95 13 / 44 / 39 %; with 24 layers 1.6 / 2.0 / 0.8 %); use ``"default"`` for the sun
-          below -3°. The former ``fast`` (12 layers, 16 rows without the share, 10 shells) took
+          (p95 13 / 44 / 39 %; with 24 layers 1.6 / 2.0 / 0.8 %). Neither is vouched for below -3°:
+          against exact orders both discrete-ordinate presets fall off there (``"default"`` 5-12 %
+          too dark in the median at -5°, 14-40 % at -6°, nearly black from -8°), and such suns are
+          flagged (``skyjax.AccuracyWarning``); ``"high"`` follows the light of deep twilight. The
+          former ``fast`` (12 layers, 16 rows without the share, 10 shells) took
           0.5-0.6 times DISORT-8's time at 0.21 / 0.65 / 1.3 %, 6 % off in twilight (against
           ``SkyConfig()`` with ozone: 9 / 47 % at 550 nm, sun -3 / -5°).
         - ``"single"``: ``SingleScattering()`` (``SkyConfig()``'s method in earlier versions):

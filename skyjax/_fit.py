@@ -86,7 +86,7 @@ from ._atmosphere import (
     with_aerosol,
 )
 from ._camera import PinholeCamera
-from ._checks import checked_altitude, checked_sun
+from ._checks import checked_altitude, checked_sun, flag_twilight
 from ._config import SkyConfig
 from ._geometry import direction
 from ._image import projection_directions
@@ -821,6 +821,7 @@ def fit(
 
     # Sun and start values.
     sun = np.asarray(checked_sun(sun_direction, dtype), dtype=np.float64)
+    flag_twilight(config.scattering, sun)
     altitude = checked_altitude(altitude_m, dtype)
     sun_azimuth = math.atan2(sun[0], sun[1])
     sun_elevation = math.atan2(sun[2], math.hypot(sun[0], sun[1]))

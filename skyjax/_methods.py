@@ -106,6 +106,12 @@ class ScatteringMethod(abc.ABC):
         """None if :func:`skyjax.aerial_perspective` can use this method, else the reason why not."""
         return None
 
+    def twilight_note(self) -> str | None:
+        """What is known of the method's sky with the sun below -3 degrees, the deepest twilight
+        an independent reference covers (``skyjax.AccuracyWarning`` flags such suns with it), or
+        None where the method has no limit there."""
+        return "no reference covers a deeper twilight" if self.multiple else None
+
     def to_dict(self) -> dict:
         """The method's name and fields as plain Python values (file headers, JSON)."""
         return {"method": type(self).__name__, **{f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}}
@@ -337,6 +343,13 @@ class ExactOrders(ScatteringMethod):
         return (f"aerial_perspective computes single scattering (plus the isotropic multiple-scattering term); "
                 f"ExactOrders(orders={self.orders}) is refused: use SingleScattering() or IsotropicMultiple()")
 
+    def twilight_note(self):
+        # experiments/results/fast_twilight.json, against_exact_orders.
+        return ("the orders follow the light spherically, but no reference covers a deeper twilight: the 'high' "
+                "preset is within 2-4 % in the median of 6 exact orders with 64 directions at -5 and -6 deg, 7-17 % at "
+                "-8 deg; where the sun at a point is below the tables' lowest row (-9.9 deg for the Earth with "
+                "sun_axis='horizon', -17.5 deg with the uniform axis) they hold that row, too bright")
+
 
 @dataclasses.dataclass(frozen=True)
 class DiscreteOrdinates(ScatteringMethod):
@@ -461,3 +474,10 @@ class DiscreteOrdinates(ScatteringMethod):
     def supports_aerial_perspective(self):
         return ("aerial_perspective computes single scattering (plus the isotropic multiple-scattering term); "
                 "DiscreteOrdinates is refused: use SingleScattering() or IsotropicMultiple()")
+
+    def twilight_note(self):
+        # experiments/results/fast_twilight.json, against_exact_orders (Atmosphere.earth).
+        return ("its diffuse field is plane-parallel at each point, lit by the sun there, and misses the light "
+                "scattered from distant sunlit air as the sun sinks: against exact orders SkyConfig() is 5-12 % too dark "
+                "in the median at -5 deg, 14-40 % at -6 deg, and nearly black from -8 deg; ExactOrders (the 'high' or "
+                "'reference' preset) follows that light")

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._atmosphere import Atmosphere, canonical_atmosphere, checked
-from ._checks import checked_altitude, checked_sun, checked_views, is_concrete
+from ._checks import checked_altitude, checked_sun, checked_views, flag_twilight, is_concrete
 from ._config import SkyConfig
 from ._gather import ScatteringMaps, diffuse_grid_light, direct_sun_transmittance, gather, radiance_for_views
 from ._rays import descending_shell_bound
@@ -74,13 +74,18 @@ def check_solar_irradiance(atmosphere, units):
                          "Atmosphere(..., solar_irradiance=[W m^-2 nm^-1]) or use units='relative'")
 
 
-def check_inputs(atmosphere, sun_direction, altitude_m, config, units):
-    """The checked arguments every entry point takes: (atmosphere, sun [3], altitude [])."""
+def check_inputs(atmosphere, sun_direction, altitude_m, config, units, sky=True):
+    """The checked arguments every entry point takes: (atmosphere, sun [3], altitude []); for a
+    ``sky``, a known sun deeper in twilight than ``config``'s method is validated for is flagged
+    (:func:`skyjax._checks.flag_twilight`)."""
     check_types(atmosphere, config, units)
     check_solar_irradiance(atmosphere, units)
     atmosphere = checked(canonical_atmosphere(atmosphere))
     dtype = atmosphere.bottom_radius_m.dtype
-    return atmosphere, checked_sun(sun_direction, dtype), checked_altitude(altitude_m, dtype)
+    sun = checked_sun(sun_direction, dtype)
+    if sky:
+        flag_twilight(config.scattering, sun)
+    return atmosphere, sun, checked_altitude(altitude_m, dtype)
 
 
 class SkyTables(eqx.Module):
@@ -251,7 +256,7 @@ def _sun_transmittance(atmosphere, sun, altitude, config):
 def sun_transmittance(atmosphere: Atmosphere, sun_direction, config: SkyConfig = SkyConfig(), *, altitude_m=10.0):
     """Transmittance of the direct solar beam to the viewer ``[L]`` [-], times the visible
     fraction of the sun's disk above the horizon (the direct beam, kept apart from the sky)."""
-    atmosphere, sun, altitude = check_inputs(atmosphere, sun_direction, altitude_m, config, "relative")
+    atmosphere, sun, altitude = check_inputs(atmosphere, sun_direction, altitude_m, config, "relative", sky=False)
     return _sun_transmittance(atmosphere, sun, altitude, config)
 
 
@@ -301,7 +306,9 @@ def _check_tables(tables, sun_direction, altitude_m, units):
     if units not in UNITS:
         raise ValueError(f"units must be one of {UNITS}, got {units!r}")
     dtype = tables.atmosphere.bottom_radius_m.dtype
-    return checked_sun(sun_direction, dtype), checked_altitude(altitude_m, dtype)
+    sun = checked_sun(sun_direction, dtype)
+    flag_twilight(tables.config.scattering, sun)
+    return sun, checked_altitude(altitude_m, dtype)
 
 
 def radiance_from_tables(tables: SkyTables, sun_direction, view_directions, *, altitude_m=10.0, units="relative"):

@@ -105,6 +105,7 @@ def test_no_aerosol_drops_mie_and_changes_nothing():
 @pytest.mark.parametrize("aerosol", [0.05, 1.0, 8.0])
 @pytest.mark.parametrize("elevations", [(-10.0, 5.0), (-2.0, 60.0), (15.0, 90.0)])
 @pytest.mark.parametrize("output", OUTPUTS)
+@pytest.mark.filterwarnings("ignore::skyjax.AccuracyWarning")  # the suns down to -10 deg are flagged
 def test_needed_effects_are_never_dropped(aerosol, elevations, output):
     for tolerance in (0.001, 0.01, 0.05):
         scene = skyjax.Scene(sun_elevation_deg_range=elevations, aerosol_density_range=(0.0, aerosol), output=output,

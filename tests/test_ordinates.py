@@ -384,6 +384,7 @@ def test_gradients_match_finite_differences(x64, field, value, step):
 # keeps the method's gradients against finite differences (test_gradients_match_finite_differences).
 @pytest.mark.parametrize("sun_elevation_deg", [pytest.param(-4.0, marks=pytest.mark.slow), pytest.param(90.0, marks=pytest.mark.slow),
                                                pytest.param(0.0, marks=pytest.mark.slow)])
+@pytest.mark.filterwarnings("ignore::skyjax.AccuracyWarning")  # -4 deg is flagged; finite is what is tested
 def test_hard_views_finite_values_and_gradients(sun_elevation_deg):
     # Float32: the horizon, the zenith and the nadir, and the sun in twilight, at the zenith (where
     # the modes' sin^m factors vanish) and on the horizon.

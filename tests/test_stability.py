@@ -47,6 +47,8 @@ _GRAD_SMALL_MULTIPLE = jax.jit(jax.grad(lambda a, sun: jnp.sum(skyjax.radiance(a
      dict(rayleigh_scale_height_m=100.0, mie_scale_height_m=100.0), dict(rayleigh_scale_height_m=5e4, mie_scale_height_m=5e4),
      dict(mie_g=0.0), dict(mie_g=0.99), dict(mie_g=-0.5), dict(ground_albedo=0.0), dict(ground_albedo=1.0)],
 )
+# The sun at -6 deg is flagged (skyjax.AccuracyWarning): what is tested here is that it stays finite.
+@pytest.mark.filterwarnings("ignore::skyjax.AccuracyWarning")
 def test_extreme_parameters_with_multiple_scattering(change):
     atm = skyjax.Atmosphere.earth(**change)
     for elevation in [45.0, -0.25, -6.0]:

@@ -10,6 +10,9 @@ import skyjax
 
 from helpers import HARD_VIEWS as VIEWS, finite_nonnegative as _finite_nonnegative, views_from_zenith_azimuth, with_method
 
+# Suns down to -18 deg, flagged (skyjax.AccuracyWarning): what these tests check is that they stay finite.
+pytestmark = pytest.mark.filterwarnings("ignore::skyjax.AccuracyWarning")
+
 SMALL = skyjax.SkyConfig(scattering=skyjax.SingleScattering(), shell_count=12)
 
 SECOND = skyjax.SkyConfig(shell_count=8, scattering=skyjax.ExactOrders(orders=2, n_omega=8, table_shape=(6, 8, 6, 4), shells=6))
