@@ -324,8 +324,7 @@ class SkyConfig:
           0.35 / 0.89 % and 0.73 / 1.26 % (at the horizon itself median 2.4 / 2.5 %, max 3.2 %);
           in twilight (sun -3°) median 0.83 / 0.81 %, p95 3.8 / 3.6 % (max 14 / 13 %); 0.53 / 0.54
           times DISORT-8's time (min / median, ``bench_vs_disort.py``; 0.54 / 0.55 in an earlier
-          run; 0.94 / 0.93 in the
-          candidates' run, in chunks of 16 grid rays), 3-5 s to compile. No ray is traced per view:
+          run; 0.94 / 0.93 in the candidates' run, in chunks of 16 grid rays), 3-5 s to compile. No ray is traced per view:
           the single scattering's geometry comes from the view grid (the exact single scattering
           of the 7371 rays alone takes 0.7-1.2 times DISORT-8's time). The 20 shells set the
           twilight median (10 shells: 6 %), the sun rows' twilight share and 16 layers its p95 (12

@@ -346,7 +346,7 @@ class ExactOrders(ScatteringMethod):
     def twilight_note(self):
         # experiments/results/fast_twilight.json, against_exact_orders.
         return ("the orders follow the light spherically, but no reference covers a deeper twilight: the 'high' "
-                "preset is within 2-4 % in the median of 6 exact orders with 64 directions at -5 and -6 deg, 7-17 % at "
+                "preset is within 1.6-4.5 % in the median of 6 exact orders with 64 directions at -5 and -6 deg, 7-17 % at "
                 "-8 deg; where the sun at a point is below the tables' lowest row (-9.9 deg for the Earth with "
                 "sun_axis='horizon', -17.5 deg with the uniform axis) they hold that row, too bright")
 

@@ -368,7 +368,7 @@ def test_the_model_leaves_out_the_descending_slots_where_no_fitted_value_moves_t
     measured = synthetic(10.0, seed=3)
     for names in (("aerosol_density",), ("aerosol_density", "rayleigh_scale_height_m")):
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # two steps do not converge: only the setup is looked at
+            warnings.simplefilter("ignore", skyjax.FitWarning)  # two steps do not converge: only the setup is looked at
             skyjax.fit(alien_atmosphere(**START), SUN, VIEWS, measured, CONFIG, parameters=names, altitude_m=10.0,
                        residual="log", max_steps=2)
     assert seen[0].descending_shells == 2 and seen[1].descending_shells is None
